@@ -4,9 +4,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
+use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate_full};
+use handkin::gate::Targets;
 use handkin::model::{ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
+use handkin::report::ReportMeta;
 use handkin_fit::DEFAULT_SEED;
 
 /// Arguments of `handkin calibrate`.
@@ -32,6 +34,18 @@ pub struct CalibrateArgs {
     /// Print the model JSON on stdout instead of a summary.
     #[arg(long)]
     pub json: bool,
+    /// Replicates of the block bootstrap behind the 95% confidence regions; 0 turns it off.
+    #[arg(long, default_value_t = handkin::uncertainty::DEFAULT_REPLICATES)]
+    pub bootstrap: usize,
+    /// The range-of-motion gate's target for a centre, mm.
+    #[arg(long, default_value_t = Targets::default().center_mm)]
+    pub target_center_mm: f64,
+    /// The range-of-motion gate's target for an axis, degrees.
+    #[arg(long, default_value_t = Targets::default().axis_deg)]
+    pub target_axis_deg: f64,
+    /// Write a self-contained HTML report here: a 3D view, per-joint tables and residual plots.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
 }
 
 /// Arguments of `handkin protocol`.
@@ -94,29 +108,95 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
             out.display()
         );
     }
+    if let Some(report) = &a.report
+        && same_file(report, &a.file)
+    {
+        anyhow::bail!(
+            "--report {} is the input file; handkin never writes its input",
+            report.display()
+        );
+    }
     let data = handkin::trial::read(&a.file)?;
+    for (name, v) in [
+        ("--target-center-mm", a.target_center_mm),
+        ("--target-axis-deg", a.target_axis_deg),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{name} {v} must be a positive number");
+        }
+    }
     let opts = CalibrationOptions {
         method: a.method,
         seed: a.seed,
+        bootstrap: a.bootstrap,
+        targets: Targets {
+            center_mm: a.target_center_mm,
+            axis_deg: a.target_axis_deg,
+        },
     };
-    let model = calibrate(&data, &protocol, &opts)
+    let cal = calibrate_full(&data, &protocol, &opts)
         .with_context(|| format!("handkin calibrate {}", a.file.display()))?;
-    let text = serde_json::to_string_pretty(&model)?;
+    let model = &cal.model;
+    let text = serde_json::to_string_pretty(model)?;
     if let Some(out) = &a.out {
         write_atomic(out, format!("{text}\n").as_bytes())?;
+    }
+    if let Some(report) = &a.report {
+        let meta = ReportMeta {
+            input: a.file.display().to_string(),
+            protocol: match &a.protocol {
+                Some(p) => format!("{} ({})", protocol.name, p.display()),
+                None => format!("{} (built-in)", protocol.name),
+            },
+            method: a.method.name().to_string(),
+            seed: a.seed,
+            bootstrap: a.bootstrap,
+            handkin_version: env!("CARGO_PKG_VERSION").to_string(),
+            command_line: command_line(),
+        };
+        write_atomic(report, handkin::report::html(&cal, &meta).as_bytes())?;
     }
     if a.json {
         println!("{text}");
         return Ok(());
     }
-    print_summary(&model, &data.source);
+    print_summary(model, &data.source);
     if let Some(out) = &a.out {
         println!("model written to {}", out.display());
+    }
+    if let Some(report) = &a.report {
+        println!("report written to {}", report.display());
     }
     for w in &model.warnings {
         eprintln!("warning: {w}");
     }
     Ok(())
+}
+
+/// This process's command line, the program by its file name and each
+/// argument quoted for a POSIX shell where it needs it, so that it can be
+/// pasted back.
+pub fn command_line() -> String {
+    std::env::args_os()
+        .enumerate()
+        .map(|(k, a)| {
+            let a = match Path::new(&a).file_name() {
+                Some(name) if k == 0 => name.to_string_lossy().into_owned(),
+                _ => a.to_string_lossy().into_owned(),
+            };
+            shell_quote(&a)
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn shell_quote(arg: &str) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c);
+    if !arg.is_empty() && arg.chars().all(plain) {
+        arg.to_string()
+    } else {
+        format!("'{}'", arg.replace('\'', "'\\''"))
+    }
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
@@ -139,8 +219,8 @@ pub fn print_summary(model: &ModelJson, source: &str) {
         model.reference_frame
     );
     println!(
-        "  {:<12} {:>28} {:>26} {:>8}",
-        "joint", "centre (mm)", "flexion axis", "rom deg"
+        "  {:<12} {:>28} {:>26} {:>8} {:>14} {:>10}",
+        "joint", "centre (mm)", "flexion axis", "rom deg", "95% centre mm", "95% axis"
     );
     for j in handkin::model::JointId::all() {
         let Some(jj) = model.joints.get(&j.id()) else {
@@ -156,12 +236,30 @@ pub fn print_summary(model: &ModelJson, source: &str) {
             });
         let c = jj.center;
         let f = jj.axes.flexion;
+        let conf = jj.confidence.as_ref();
+        let ellipsoid = conf
+            .and_then(|c| c.center.as_ref())
+            .map(|e| format!("±{:.2}", e.semi_axes_mm[0]))
+            .unwrap_or_else(|| "-".into());
+        let cone = conf
+            .and_then(|c| c.flexion.as_ref())
+            .map(|c| format!("±{:.1}°", c.half_angle_deg))
+            .unwrap_or_else(|| "-".into());
         println!(
-            "  {:<12} {:>28} {:>26} {:>8}",
+            "  {:<12} {:>28} {:>26} {:>8} {:>14} {:>10}",
             j.id(),
             format!("({:.2}, {:.2}, {:.2})", c[0], c[1], c[2]),
             format!("({:.3}, {:.3}, {:.3})", f[0], f[1], f[2]),
-            rom.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into())
+            rom.map(|r| format!("{r:.1}")).unwrap_or_else(|| "-".into()),
+            ellipsoid,
+            cone
+        );
+    }
+    if let Some(b) = &model.bootstrap {
+        println!(
+            "  95% regions: largest semi-axis of the centre's ellipsoid, half-angle of the flexion cone; \
+             {} of {} bootstrap replicates in blocks of {} frames, noise bias from {} more (σ {:.2} mm)",
+            b.succeeded, b.replicates, b.block_frames, b.noise_succeeded, b.noise_sd_mm
         );
     }
 }

@@ -2,10 +2,12 @@
 //!
 //! By default, the main job on the virtual hand: one simulated 42-marker
 //! trial (1 mm noise and the 1 mm dorsum artefact, as in the paper's
-//! "Kinematic Chain" experiment) is calibrated, each joint's errors are
-//! printed against the truth, and the trial, the truth, the model and a short
-//! report are written to `demo/`. With `--joint`, a single simulated phalanx
-//! fitted with every centre and axis method. It needs no file and no network.
+//! "Kinematic Chain" experiment) is calibrated with the default bootstrap,
+//! each joint's errors are printed against the truth, and the trial, the
+//! truth, the model, a short text report and the HTML report
+//! ([`handkin::report`]) are written to `demo/`. With `--joint`, a single
+//! simulated phalanx fitted with every centre and axis method. It needs no
+//! file and no network.
 
 use handkin::sim::{JointTrial, NoiseModel};
 use handkin_fit::{
@@ -70,7 +72,7 @@ fn signed_angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 fn whole_hand(a: &DemoArgs) -> anyhow::Result<()> {
-    use handkin::calibrate::{CalibrationOptions, calibrate};
+    use handkin::calibrate::{CalibrationOptions, calibrate_full};
     use handkin::model::{JointId, Side};
     use handkin::protocol::Protocol;
     use handkin::virtual_hand::{SimOptions, VirtualHand, simulate};
@@ -86,14 +88,14 @@ fn whole_hand(a: &DemoArgs) -> anyhow::Result<()> {
     };
     let sim = simulate(&VirtualHand::adult_male_right(), &sim_opts, &protocol)?;
     let start = std::time::Instant::now();
-    let model = calibrate(
-        &sim.markers,
-        &protocol,
-        &CalibrationOptions {
-            method: a.method,
-            seed: a.seed,
-        },
-    )?;
+    let opts = CalibrationOptions {
+        method: a.method,
+        seed: a.seed,
+        bootstrap: handkin::uncertainty::DEFAULT_REPLICATES,
+        ..CalibrationOptions::default()
+    };
+    let cal = calibrate_full(&sim.markers, &protocol, &opts)?;
+    let model = &cal.model;
     let took = start.elapsed();
     std::fs::create_dir_all(&a.out)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", a.out.display()))?;
@@ -116,12 +118,14 @@ fn whole_hand(a: &DemoArgs) -> anyhow::Result<()> {
     );
     let _ = writeln!(
         report,
-        "noise {} mm ({}), dorsum artefact {} mm, seed {}; calibrated with {} in {:.0} ms",
+        "noise {} mm ({}), dorsum artefact {} mm, seed {}; calibrated with {} and a \
+         {}-replicate bootstrap in {:.0} ms",
         a.noise,
         a.noise_model,
         a.noise,
         a.seed,
         a.method,
+        opts.bootstrap,
         took.as_secs_f64() * 1e3
     );
     let _ = writeln!(report);
@@ -164,11 +168,24 @@ fn whole_hand(a: &DemoArgs) -> anyhow::Result<()> {
     }
     let _ = writeln!(
         report,
-        "\nfiles in {}: trial.trc (the markers), truth.json (the true model), model.json (the calibration), report.txt (this)",
+        "\nfiles in {}: trial.trc (the markers), truth.json (the true model), model.json (the calibration), \
+         report.txt (this), report.html (the calibration's report: open it in a browser)",
         a.out.display()
     );
     crate::calibrate_cmd::write_atomic(&a.out.join("report.txt"), report.as_bytes())?;
+    let meta = handkin::report::ReportMeta {
+        input: trial_path.display().to_string(),
+        protocol: format!("{} (built-in)", protocol.name),
+        method: a.method.name().to_string(),
+        seed: a.seed,
+        bootstrap: opts.bootstrap,
+        handkin_version: env!("CARGO_PKG_VERSION").to_string(),
+        command_line: crate::calibrate_cmd::command_line(),
+    };
+    let html_path = a.out.join("report.html");
+    crate::calibrate_cmd::write_atomic(&html_path, handkin::report::html(&cal, &meta).as_bytes())?;
     print!("{report}");
+    println!("report written to {}", html_path.display());
     Ok(())
 }
 

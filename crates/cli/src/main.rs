@@ -6,6 +6,7 @@
 
 mod angles_cmd;
 mod calibrate_cmd;
+mod coverage_cmd;
 mod demo;
 mod export;
 mod fit_cmd;
@@ -47,6 +48,8 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Repeatability of every joint over several trials of one subject.
     Repeatability(repeatability_cmd::RepeatabilityArgs),
+    /// Check the confidence regions: how often they hold the truth over simulated trials.
+    Coverage(coverage_cmd::CoverageArgs),
     /// Simulate a whole-hand trial of the virtual hand, with its true model and angles.
     Simulate(simulate::SimulateArgs),
     /// Measure joint angles in any trial with a calibrated model.
@@ -65,6 +68,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Reproduce(a) => reproduce::run(&a),
         Command::Repeatability(a) => repeatability_cmd::run(&a),
         Command::Simulate(a) => simulate::run(&a),
+        Command::Coverage(a) => coverage_cmd::run(&a),
         Command::Angles(a) => angles_cmd::run(&a),
     }
 }

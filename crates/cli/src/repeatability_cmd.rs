@@ -82,6 +82,7 @@ pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
     let opts = CalibrationOptions {
         method: a.method,
         seed: a.seed,
+        ..CalibrationOptions::default()
     };
     if let Some(n) = a.simulate {
         let sim = SimOptions {

@@ -399,6 +399,97 @@ fn calibrate_writes_the_model_contract_and_never_its_input() {
 }
 
 #[test]
+fn calibrate_gives_regions_and_gate_checks_and_checks_its_targets() {
+    let dir = temp_dir("calibrate-regions");
+    let trial = simulate_into(&dir);
+    let o = handkin(&[
+        "calibrate",
+        trial.to_str().unwrap(),
+        "--method",
+        "geometric",
+        "--bootstrap",
+        "12",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v = json_of(&o);
+    assert_eq!(v["bootstrap"]["replicates"], 12);
+    assert_eq!(v["bootstrap"]["refit_method"], "geometric");
+    for (id, jj) in v["joints"].as_object().unwrap() {
+        let semi = jj["confidence"]["center"]["semi_axes_mm"]
+            .as_array()
+            .unwrap();
+        assert_eq!(semi.len(), 3, "{id}");
+        assert!(
+            jj["confidence"]["flexion"]["half_angle_deg"]
+                .as_f64()
+                .unwrap()
+                > 0.0
+        );
+        let check = &jj["rom_check"][0];
+        assert!(check["expected_error"].as_f64().unwrap() >= 0.0, "{id}");
+        assert!(["mm", "deg"].contains(&check["unit"].as_str().unwrap()));
+    }
+    // The summary names the regions.
+    let o = handkin(&[
+        "calibrate",
+        trial.to_str().unwrap(),
+        "--method",
+        "cfs",
+        "--bootstrap",
+        "10",
+    ]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("95% centre mm") && text.contains("bootstrap replicates"),
+        "{text}"
+    );
+    // --bootstrap 0: no regions at all.
+    let o = handkin(&[
+        "calibrate",
+        trial.to_str().unwrap(),
+        "--method",
+        "cfs",
+        "--bootstrap",
+        "0",
+        "--json",
+    ]);
+    let v = json_of(&o);
+    assert!(v.get("bootstrap").is_none());
+    assert!(v["joints"]["wrist"].get("confidence").is_none());
+    // A target must be a positive number.
+    let o = handkin(&["calibrate", trial.to_str().unwrap(), "--target-axis-deg=-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("--target-axis-deg -1 must be a positive number")
+    );
+}
+
+#[test]
+fn coverage_counts_the_regions_that_hold_the_truth() {
+    let o = handkin(&[
+        "coverage",
+        "--trials",
+        "2",
+        "--bootstrap",
+        "10",
+        "--method",
+        "cfs",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("| wrist |") && text.contains("| little_dip |"),
+        "{text}"
+    );
+    assert!(text.contains("**all regions**"), "{text}");
+    let o = handkin(&["coverage", "--trials", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
 fn export_markers_adds_the_joint_centres_and_axes_to_the_trial() {
     let dir = temp_dir("export");
     let trial = simulate_into(&dir);

@@ -102,6 +102,13 @@ pub struct AxisOptions {
     pub es: EsOptions,
     /// β of Eq. 6 (ESM only); must be positive. It scales the cost and cannot move its minimum.
     pub beta: f64,
+    /// A starting line (point, direction) for the geometric fit instead of
+    /// the closed form, in the frame of the input; with it, the second start
+    /// from the other plane normal is skipped. For refits near a known
+    /// answer (the bootstrap's replicates), which are then not refused for
+    /// their noise-to-motion ratio or range of motion, only warned about.
+    /// Ignored by cfs and esm.
+    pub start: Option<(Point3<f64>, Unit<Vector3<f64>>)>,
 }
 
 impl Default for AxisOptions {
@@ -110,6 +117,7 @@ impl Default for AxisOptions {
             method: AxisMethod::Esm,
             es: EsOptions::default(),
             beta: 0.5,
+            start: None,
         }
     }
 }
@@ -351,10 +359,12 @@ fn circle_system(cloud: &Cloud, line: &Line) -> (f64, Vector4<f64>, Matrix4<f64>
             s1h += w1 * hj;
             s2h += w2 * hj;
             // In the plane normal to the axis, w's components are (w1, w2): ρ = |(w1, w2)|.
-            let rho = w1.hypot(w2);
+            // Millimetre-sized: no overflow, so the plain root (hypot is several times slower).
+            let rho = (w1 * w1 + w2 * w2).sqrt();
             if rho > 1e-9 {
-                let k = -hj / rho;
-                let gr = Vector4::new(k * w1, k * w2, -w1 / rho, -w2 / rho);
+                let inv = 1.0 / rho;
+                let k = -hj * inv;
+                let gr = Vector4::new(k * w1, k * w2, -w1 * inv, -w2 * inv);
                 sr += rho;
                 srr += rho * rho;
                 sg += gr;
@@ -394,6 +404,7 @@ fn geometric_line(
     let mut line = start.through_nearest(&g);
     let (mut f, mut grad, mut h) = circle_system(cloud, &line);
     let mut mu = 1e-3;
+    let mut prev_size = f64::INFINITY;
     let max_iter = 200;
     let scale = mean_distances(cloud, &line)
         .iter()
@@ -419,12 +430,20 @@ fn geometric_line(
         let trial = apply_step(&line, &step, &g);
         let (ft, gt, ht) = circle_system(cloud, &trial);
         if ft.is_finite() && ft <= f {
+            // Gauss–Newton converges only linearly on a circle fit's large residuals
+            // (noisy data): with steps shrinking by r each, the distance left is
+            // about size · r / (1 − r). Stop when that is below 10⁻⁷ of the scale
+            // (a few nanometres: a thousandth of any error noise allows).
+            let r = size / prev_size;
+            let stalled =
+                prev_size.is_finite() && r < 1.0 && size * r / (1.0 - r) < 1e-7 * (1.0 + scale);
+            prev_size = size;
             line = trial;
             f = ft;
             grad = gt;
             h = ht;
             mu = (mu * 0.2).max(1e-12);
-            if size < 1e-11 * (1.0 + scale) {
+            if stalled || size < 1e-11 * (1.0 + scale) {
                 return Ok((line, it));
             }
         } else {
@@ -485,8 +504,15 @@ pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitErro
             l
         }
         AxisMethod::Geometric => {
-            let (mut l, mut it) = geometric_line(&cloud, cfs, &mut warnings)?;
-            if alg.eig[1] < NORMAL_AMBIGUITY * alg.eig[2] {
+            let given = opts.start.map(|(p, d)| {
+                Line {
+                    point: p.coords - cloud.origin,
+                    dir: d.into_inner(),
+                }
+                .through_nearest(&g)
+            });
+            let (mut l, mut it) = geometric_line(&cloud, given.unwrap_or(cfs), &mut warnings)?;
+            if given.is_none() && alg.eig[1] < NORMAL_AMBIGUITY * alg.eig[2] {
                 let alt = alternative_line(&alg).through_nearest(&g);
                 if let Ok((l2, it2)) = geometric_line(&cloud, alt, &mut Vec::new())
                     && circle_system(&cloud, &l2).0 < circle_system(&cloud, &l).0
@@ -537,7 +563,7 @@ pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitErro
              across the plane of rotation is weakly determined"
         ));
     }
-    let summary = summarize(&cloud, &alg, t, &line)?;
+    let summary = summarize(&cloud, &alg, t, &line, opts.start.is_some())?;
     warnings.extend(summary.1);
     let s = summary.0;
     Ok(AxisFit {
@@ -569,6 +595,7 @@ fn summarize(
     alg: &Algebraic,
     t: &Trajectories,
     line: &Line,
+    refit: bool,
 ) -> Result<(AxisSummary, Vec<String>), FitError> {
     let a = line.dir;
     let mut markers = Vec::new();
@@ -616,7 +643,14 @@ fn summarize(
         .map(|r| r.1)
         .fold(0.0, f64::max);
     let excursion = (excursion2 / cloud.markers.len() as f64).sqrt();
-    let warnings = diag::judge(rms, excursion, rom_deg, diag::Fitted::Circles)?;
+    let warnings = match diag::judge(rms, excursion, rom_deg, diag::Fitted::Circles) {
+        Ok(w) => w,
+        // A refit from a known answer (a bootstrap replicate of data the first
+        // fit accepted) is not refused by the thresholds: leaving out the
+        // replicates that cross one would shrink the spread they measure.
+        Err(e) if refit => vec![format!("refit past a refusal: {}", e.message())],
+        Err(e) => return Err(e),
+    };
     Ok((
         AxisSummary {
             rms,

@@ -61,20 +61,27 @@ use std::str::FromStr;
 
 use handkin_fit::{
     AxisFit, AxisMethod, AxisOptions, CenterFit, CenterMethod, CenterOptions, DEFAULT_SEED,
-    EsOptions, SegmentFrames, Trajectories, express_in_segment, fit_axis, fit_center,
+    EsOptions, SegmentFrames, Trajectories, express_in_segment, fit_axis, fit_center, fit_rigid,
     track_segment,
 };
 use handkin_io::MarkerData;
 use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
 use crate::error::{Error, ErrorKind};
+use crate::gate::{AxisLayout, CenterLayout, RomCheck, Targets, check_axis, check_center};
 use crate::model::{
     AxesJson, Finger, FrameJson, JointId, JointJson, ModelJson, SegmentId, SegmentJson,
 };
 use crate::protocol::{Protocol, min_markers};
 use crate::trial;
+use crate::uncertainty::{
+    BootstrapInfo, JointConfidence, LEVEL, MIN_REPLICATES, block_indices, block_length, cone,
+    decorrelation_lag, ellipsoid,
+};
 
 /// The estimator used for every joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -139,8 +146,14 @@ impl FromStr for CalMethod {
 pub struct CalibrationOptions {
     /// The estimator for every joint.
     pub method: CalMethod,
-    /// Base seed of the evolution strategies; joint k uses `seed + k`.
+    /// Base seed of the evolution strategies (joint k uses `seed + k`) and of the bootstrap.
     pub seed: u64,
+    /// Replicates of the block bootstrap that gives the confidence regions
+    /// ([`crate::uncertainty`]); 0 (the library's default) for none. The
+    /// command line's default is [`crate::uncertainty::DEFAULT_REPLICATES`].
+    pub bootstrap: usize,
+    /// The targets of the range-of-motion gate ([`crate::gate`]).
+    pub targets: Targets,
 }
 
 impl Default for CalibrationOptions {
@@ -148,6 +161,8 @@ impl Default for CalibrationOptions {
         Self {
             method: CalMethod::Esm,
             seed: DEFAULT_SEED,
+            bootstrap: 0,
+            targets: Targets::default(),
         }
     }
 }
@@ -171,26 +186,78 @@ impl Line {
     }
 }
 
-/// What one single-joint fit gives, mapped to the lab at frame 0.
+/// What one single-joint fit gives, mapped to the lab at frame 0, with its
+/// residual series and gate check (not computed in bootstrap replicates).
 enum Out {
-    Center(Point3<f64>, CenterFit),
-    Axis(Line, AxisFit),
+    Center(Point3<f64>, CenterFit, Option<Extras>),
+    Axis(Line, AxisFit, Option<Extras>),
 }
 
 impl Out {
-    fn center(self) -> (Point3<f64>, CenterFit) {
+    /// The centre, with the extras moved into `sink`.
+    fn center(self, sink: &mut Vec<Extras>) -> (Point3<f64>, CenterFit) {
         match self {
-            Out::Center(c, f) => (c, f),
+            Out::Center(c, f, e) => {
+                sink.extend(e);
+                (c, f)
+            }
             // The jobs are built in a fixed order; a centre job gives a centre.
             Out::Axis(..) => unreachable!("a centre job gave an axis"),
         }
     }
 
-    fn axis(self) -> (Line, AxisFit) {
+    /// The axis, with the extras moved into `sink`.
+    fn axis(self, sink: &mut Vec<Extras>) -> (Line, AxisFit) {
         match self {
-            Out::Axis(l, f) => (l, f),
+            Out::Axis(l, f, e) => {
+                sink.extend(e);
+                (l, f)
+            }
             Out::Center(..) => unreachable!("an axis job gave a centre"),
         }
+    }
+}
+
+/// What the report and the gate need of one fit.
+struct Extras {
+    residual: ResidualSeries,
+    check: RomCheck,
+}
+
+/// The residual of one joint's fit in every frame of the trial, for plots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResidualSeries {
+    /// The joint.
+    pub joint: JointId,
+    /// Which fit: `center`, `axis` or `flexion axis`.
+    pub fit: String,
+    /// The markers fitted (in the parent's frame).
+    pub markers: Vec<String>,
+    /// RMS over the markers present of the distance from the fitted sphere
+    /// (centre) or circle (axis) at each frame, mm; `None` where no marker
+    /// was present or the frame was not used.
+    pub values_mm: Vec<Option<f64>>,
+}
+
+/// A calibration with all it found: the model file, and the per-frame
+/// residuals of every fit, which are too long for the model file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibration {
+    /// The model, with its confidence regions and gate checks.
+    pub model: ModelJson,
+    /// One series per fit, in the order of [`JointId::all`] (the wrist has two).
+    pub residuals: Vec<ResidualSeries>,
+    /// The trial's frame rate, Hz: frame index `i` is at `i / rate_hz` s.
+    pub rate_hz: f64,
+    /// The file's number of frame index 0.
+    pub first_frame: i64,
+}
+
+/// A joint's name as a person writes it: `index PIP`, `thumb TM`, `wrist`.
+pub fn joint_name(j: JointId) -> String {
+    match j.id().split_once('_') {
+        Some((digit, joint)) => format!("{digit} {}", joint.to_uppercase()),
+        None => j.id(),
     }
 }
 
@@ -206,7 +273,17 @@ struct Calib<'a> {
     opts: &'a CalibrationOptions,
     frames: BTreeMap<SegmentId, SegmentFrames>,
     warnings: Vec<String>,
+    /// A bootstrap replicate: no residual series or gate checks.
+    replicate: bool,
+    /// Where each axis fit of the main calibration ended, in its parent's
+    /// frame: the starts of the replicates' refits.
+    starts: Option<&'a Starts>,
+    /// The axis fits of this run, recorded for [`Calib::starts`].
+    record: std::sync::Mutex<Starts>,
 }
+
+/// Axis fits by joint and fit, in the parent's frame.
+type Starts = BTreeMap<(JointId, String), (Point3<f64>, Unit<Vector3<f64>>)>;
 
 fn xyz(p: &Point3<f64>) -> [f64; 3] {
     [p.x, p.y, p.z]
@@ -346,7 +423,11 @@ impl Calib<'_> {
         for w in &fit.warnings {
             warnings.push(format!("{joint} centre: {w}"));
         }
-        Ok((Out::Center(self.pose0(parent) * fit.center, fit), warnings))
+        let extras = (!self.replicate).then(|| self.center_extras(joint, &t, &fit));
+        Ok((
+            Out::Center(self.pose0(parent) * fit.center, fit, extras),
+            warnings,
+        ))
     }
 
     fn axis(
@@ -357,9 +438,11 @@ impl Calib<'_> {
     ) -> Result<(Out, Vec<String>), Error> {
         let mut warnings = Vec::new();
         let parent = joint.parent();
+        let key = (joint, what.to_string());
         let opts = AxisOptions {
             method: self.opts.method.axis(),
             es: self.es(joint),
+            start: self.starts.and_then(|s| s.get(&key).copied()),
             ..AxisOptions::default()
         };
         let context = || {
@@ -391,12 +474,16 @@ impl Calib<'_> {
         for w in &fit.warnings {
             warnings.push(format!("{joint} {what}: {w}"));
         }
+        if let Ok(mut r) = self.record.lock() {
+            r.insert(key, (fit.point, fit.direction));
+        }
         let pose = self.pose0(parent);
         let line = Line {
             point: pose * fit.point,
             dir: Unit::new_normalize(pose.rotation * fit.direction.into_inner()),
         };
-        Ok((Out::Axis(line, fit), warnings))
+        let extras = (!self.replicate).then(|| self.axis_extras(joint, t, &fit, what));
+        Ok((Out::Axis(line, fit, extras), warnings))
     }
 
     /// Refits a one-marker hinge with its axis held parallel to `dir` (lab, frame 0):
@@ -430,7 +517,117 @@ impl Calib<'_> {
         let flat = Trajectories::new(t.labels().to_vec(), samples)
             .map_err(|e| Error::fit(self.source(), e))?;
         let (out, w) = self.axis(joint, &flat, what)?;
-        Ok((out.axis(), w))
+        // The free fit's residuals and gate check stand for the joint.
+        Ok((out.axis(&mut Vec::new()), w))
+    }
+
+    /// The residual series and gate check of a centre fit (in the parent's frame).
+    fn center_extras(&self, joint: JointId, t: &Trajectories, fit: &CenterFit) -> Extras {
+        let c = fit.center;
+        let radii: Vec<f64> = t
+            .samples()
+            .iter()
+            .map(|m| {
+                let d: Vec<f64> = m.iter().flatten().map(|p| (p - c).norm()).collect();
+                d.iter().sum::<f64>() / d.len().max(1) as f64
+            })
+            .collect();
+        let values_mm = per_frame_rms(t, |i, p| ((p - c).norm() - radii[i]).powi(2));
+        let (parent, child) = (joint.parent(), joint.child());
+        // The rotation's principal directions in the parent's frame; the markers
+        // relative to the centre in the frame (x, y, z) = (e1 × e2, e2, e1).
+        let ranges = rotation_ranges(&self.frames[&parent], &self.frames[&child]);
+        let (e1, e2, flex_deg, abd_deg) =
+            ranges.unwrap_or((Vector3::z(), Vector3::y(), fit.rom_deg, 0.0));
+        let e3 = e1.cross(&e2);
+        let parent_from_child = self.pose0(parent).inverse() * self.pose0(child);
+        let markers = self.frames[&child]
+            .reference
+            .iter()
+            .map(|m| {
+                let v = parent_from_child * m - c;
+                Vector3::new(v.dot(&e3), v.dot(&e2), v.dot(&e1))
+            })
+            .collect();
+        let layout = CenterLayout {
+            markers,
+            abduction_rom_deg: abd_deg,
+            frames: fit.frames_used,
+            noise_sd_mm: fit.rms_mm,
+        };
+        Extras {
+            residual: ResidualSeries {
+                joint,
+                fit: "center".into(),
+                markers: t.labels().to_vec(),
+                values_mm,
+            },
+            check: check_center(
+                &joint_name(joint),
+                &layout,
+                flex_deg,
+                self.opts.targets.center_mm,
+            ),
+        }
+    }
+
+    /// The residual series and gate check of an axis fit (in the parent's frame).
+    fn axis_extras(&self, joint: JointId, t: &Trajectories, fit: &AxisFit, what: &str) -> Extras {
+        let (x0, a) = (fit.point, fit.direction);
+        let h = |p: &Point3<f64>| a.dot(&(p - x0));
+        let rho = |p: &Point3<f64>| ((p - x0) - a.into_inner() * h(p)).norm();
+        // The markers at their first sample, in a frame whose z is the axis.
+        let helper = if a.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let u = a.cross(&helper).normalize();
+        let v = a.cross(&u);
+        let layout_markers: Vec<Vector3<f64>> = t
+            .samples()
+            .iter()
+            .filter_map(|m| m.iter().flatten().next())
+            .map(|p| {
+                let d = p - x0;
+                Vector3::new(d.dot(&u), d.dot(&v), d.dot(&a))
+            })
+            .collect();
+        let means: Vec<(f64, f64)> = t
+            .samples()
+            .iter()
+            .map(|m| {
+                let (mut sr, mut sh, mut n) = (0.0, 0.0, 0usize);
+                for p in m.iter().flatten() {
+                    sr += rho(p);
+                    sh += h(p);
+                    n += 1;
+                }
+                let n = n.max(1) as f64;
+                (sr / n, sh / n)
+            })
+            .collect();
+        let values_mm = per_frame_rms(t, |i, p| {
+            (rho(p) - means[i].0).powi(2) + (h(p) - means[i].1).powi(2)
+        });
+        let layout = AxisLayout {
+            markers: layout_markers,
+            frames: fit.frames_used,
+            noise_sd_mm: fit.rms_mm / 2f64.sqrt(),
+        };
+        let name = match what {
+            "flexion axis" => format!("{} flexion", joint_name(joint)),
+            _ => joint_name(joint),
+        };
+        Extras {
+            residual: ResidualSeries {
+                joint,
+                fit: what.to_string(),
+                markers: t.labels().to_vec(),
+                values_mm,
+            },
+            check: check_axis(&name, &layout, fit.rom_deg, self.opts.targets.axis_deg),
+        }
     }
 
     /// Markers of a segment in the lab at frame 0, from its template where it has one.
@@ -448,6 +645,76 @@ impl Calib<'_> {
     }
 }
 
+/// The root mean square over the markers present of `sq(marker, point)` in every frame.
+fn per_frame_rms(t: &Trajectories, sq: impl Fn(usize, &Point3<f64>) -> f64) -> Vec<Option<f64>> {
+    (0..t.n_frames())
+        .map(|j| {
+            let (mut sum, mut n) = (0.0, 0usize);
+            for (i, m) in t.samples().iter().enumerate() {
+                if let Some(p) = &m[j] {
+                    sum += sq(i, p);
+                    n += 1;
+                }
+            }
+            (n > 0).then(|| (sum / n as f64).sqrt())
+        })
+        .collect()
+}
+
+/// The rotation vectors of the child relative to the parent, from the first
+/// frame where both are defined, in the parent's frame.
+fn relative_rotations(parent: &SegmentFrames, child: &SegmentFrames) -> Vec<Option<Vector3<f64>>> {
+    let rel: Vec<Option<UnitQuaternion<f64>>> = parent
+        .lab_from_segment
+        .iter()
+        .zip(&child.lab_from_segment)
+        .map(|(p, c)| match (p, c) {
+            (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
+            _ => None,
+        })
+        .collect();
+    let Some(r0) = rel.iter().flatten().next().copied() else {
+        return vec![None; rel.len()];
+    };
+    rel.iter()
+        .map(|r| r.map(|r| (r * r0.inverse()).scaled_axis()))
+        .collect()
+}
+
+/// The principal directions of the rotation vectors (their uncentred scatter), largest first.
+fn principal_rotation_directions(omegas: &[Option<Vector3<f64>>]) -> [Vector3<f64>; 3] {
+    let mut m = nalgebra::Matrix3::zeros();
+    for w in omegas.iter().flatten() {
+        m += w * w.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(m);
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    idx.map(|k| eig.eigenvectors.column(k).into_owned())
+}
+
+/// The child's rotation relative to the parent along its two principal
+/// directions: (e1, e2, range along e1, range along e2), ranges in degrees
+/// between the 1st and 99th percentiles (as `rom_deg`, DESIGN.md). `None`
+/// without two frames where both segments are defined.
+fn rotation_ranges(
+    parent: &SegmentFrames,
+    child: &SegmentFrames,
+) -> Option<(Vector3<f64>, Vector3<f64>, f64, f64)> {
+    let omegas = relative_rotations(parent, child);
+    if omegas.iter().flatten().count() < 2 {
+        return None;
+    }
+    let [e1, e2, _] = principal_rotation_directions(&omegas);
+    let range = |e: &Vector3<f64>| {
+        let mut v: Vec<f64> = omegas.iter().flatten().map(|w| w.dot(e)).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        (at(0.99) - at(0.01)).to_degrees()
+    };
+    Some((e1, e2, range(&e1), range(&e2)))
+}
+
 /// The frames of a 2-DoF joint's motion that are flexion without deviation,
 /// found from the relative rotations alone.
 ///
@@ -462,31 +729,11 @@ pub fn flexion_frames(
     parent: &SegmentFrames,
     child: &SegmentFrames,
 ) -> (Vec<bool>, Option<Vector3<f64>>) {
-    let rel: Vec<Option<UnitQuaternion<f64>>> = parent
-        .lab_from_segment
-        .iter()
-        .zip(&child.lab_from_segment)
-        .map(|(p, c)| match (p, c) {
-            (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
-            _ => None,
-        })
-        .collect();
-    let Some(r0) = rel.iter().flatten().next().copied() else {
-        return (vec![false; rel.len()], None);
-    };
-    let omegas: Vec<Option<Vector3<f64>>> = rel
-        .iter()
-        .map(|r| r.map(|r| (r * r0.inverse()).scaled_axis()))
-        .collect();
-    let mut m = nalgebra::Matrix3::zeros();
-    for w in omegas.iter().flatten() {
-        m += w * w.transpose();
+    let omegas = relative_rotations(parent, child);
+    if omegas.iter().all(Option::is_none) {
+        return (vec![false; omegas.len()], None);
     }
-    let eig = nalgebra::SymmetricEigen::new(m);
-    let mut idx = [0usize, 1, 2];
-    idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-    let e1 = eig.eigenvectors.column(idx[0]).into_owned();
-    let e2 = eig.eigenvectors.column(idx[1]).into_owned();
+    let [e1, e2, _] = principal_rotation_directions(&omegas);
     let mut dev: Vec<f64> = omegas.iter().flatten().map(|w| w.dot(&e2)).collect();
     dev.sort_by(f64::total_cmp);
     let median = dev.get(dev.len() / 2).copied().unwrap_or(0.0);
@@ -555,45 +802,16 @@ struct Solved {
     quality: Vec<Value>,
 }
 
-/// Calibrates the hand model from one trial in which every DoF moves.
-///
-/// # Errors
-/// - [`ErrorKind::UnknownMarker`] listing every protocol marker missing from
-///   the file, with the closest labels present;
-/// - [`ErrorKind::Fit`] when a segment's frame cannot be built (collinear
-///   markers, too few frames, undefined at frame 0) or a joint's fit refuses
-///   its data; the message names the file, the joint and the markers.
-pub fn calibrate(
-    data: &MarkerData,
-    protocol: &Protocol,
-    opts: &CalibrationOptions,
-) -> Result<ModelJson, Error> {
-    let missing: Vec<String> = protocol
-        .all_labels()
-        .into_iter()
-        .filter(|l| data.marker_index(l).is_none())
-        .collect();
-    if !missing.is_empty() {
-        return Err(trial::missing_labels(
-            data,
-            &missing,
-            protocol.all_labels().len(),
-            "the protocol's",
-        ));
-    }
-    let mut c = Calib {
-        data,
-        protocol,
-        opts,
-        frames: BTreeMap::new(),
-        warnings: data
-            .warnings
-            .iter()
-            .map(|w| format!("{}: {w}", data.source))
-            .collect(),
-    };
-    c.track()?;
+/// What the fits and the chain give, before the model file is written.
+struct Solution {
+    solved: BTreeMap<JointId, Solved>,
+    warnings: Vec<String>,
+    extras: Vec<Extras>,
+}
 
+/// The fits and the chain (Fig. 6) on the tracked segments of `c`.
+fn solve(c: &Calib) -> Result<Solution, Error> {
+    let mut warnings: Vec<String> = Vec::new();
     // The wrist's flexion axis is fitted over the frames of flexion without deviation.
     let (mask, principal) = flexion_frames(
         &c.frames[&SegmentId::Forearm],
@@ -640,10 +858,11 @@ pub fn calibrate(
     let wrist_axis_result = results
         .pop()
         .unwrap_or_else(|| unreachable!("the wrist job is last"));
+    let mut extras: Vec<Extras> = Vec::new();
     let mut outs = Vec::with_capacity(results.len());
     for r in results {
         let (out, w) = r?;
-        c.warnings.extend(w);
+        warnings.extend(w);
         outs.push(out);
     }
     let mut outs = outs.into_iter();
@@ -651,21 +870,23 @@ pub fn calibrate(
         outs.next()
             .unwrap_or_else(|| unreachable!("one result per job"))
     };
-    let (wrist_c, wrist_fit) = next().center();
-    let (tm_c, tm_fit) = next().center();
+    let (wrist_c, wrist_fit) = next().center(&mut extras);
+    let (tm_c, tm_fit) = next().center(&mut extras);
     let mut mcp = BTreeMap::new();
     let mut pip = BTreeMap::new();
     let mut dip = BTreeMap::new();
     for f in Finger::ALL {
-        mcp.insert(f, next().center());
-        pip.insert(f, next().axis());
-        dip.insert(f, next().axis());
+        mcp.insert(f, next().center(&mut extras));
+        pip.insert(f, next().axis(&mut extras));
+        dip.insert(f, next().axis(&mut extras));
     }
-    let (tmcp_line, tmcp_fit) = next().axis();
-    let (ip_line, ip_fit) = next().axis();
-    let (wrist_axis, wrist_axis_quality) = match wrist_axis_result.map(|(o, w)| (o.axis(), w)) {
+    let (tmcp_line, tmcp_fit) = next().axis(&mut extras);
+    let (ip_line, ip_fit) = next().axis(&mut extras);
+    let (wrist_axis, wrist_axis_quality) = match wrist_axis_result
+        .map(|(o, w)| (o.axis(&mut extras), w))
+    {
         Ok(((line, fit), w)) => {
-            c.warnings.extend(w);
+            warnings.extend(w);
             (
                 line.dir,
                 axis_quality(&fit, "flexion axis, flexion-only frames"),
@@ -673,7 +894,7 @@ pub fn calibrate(
         }
         Err(e) => {
             let dir = principal.unwrap_or_else(Vector3::x);
-            c.warnings.push(format!(
+            warnings.push(format!(
                 "wrist flexion axis: no fit over the {kept} flexion-only frames ({e}); using the principal \
                  direction of the wrist's rotations instead"
             ));
@@ -702,8 +923,8 @@ pub fn calibrate(
             let joint = JointId::Dip(f);
             let (refit, w) =
                 c.refit_parallel(joint, &pip_line.dir, "axis, parallel to the PIP axis")?;
-            c.warnings.extend(w);
-            c.warnings.push(format!(
+            warnings.extend(w);
+            warnings.push(format!(
                 "{joint} axis: {apart:.1} deg from the PIP axis (above {AXES_AGREE_DEG} deg), so the single DIP \
                  marker's arc did not fix its plane; refitted parallel to the PIP axis (the planar finger). \
                  Widen the DIP range or add a DIP marker to fit it freely"
@@ -739,8 +960,8 @@ pub fn calibrate(
             &thumb_ref,
             "axis, parallel to the thumb MCP axis",
         )?;
-        c.warnings.extend(w);
-        c.warnings.push(format!(
+        warnings.extend(w);
+        warnings.push(format!(
             "thumb_ip axis: {thumb_apart:.1} deg from the thumb MCP's rotation axis (above {AXES_AGREE_DEG} deg), so \
              the single IP marker's arc did not fix its plane; refitted parallel to the thumb MCP axis. The TM and \
              MCP flexion axes take the IP axis's direction, as in the paper"
@@ -777,7 +998,7 @@ pub fn calibrate(
                 "mean of the PIP and DIP axes",
             )
         } else {
-            c.warnings.push(format!(
+            warnings.push(format!(
                 "{} DIP axis is {apart:.1} deg from the PIP axis (above {AXES_AGREE_DEG} deg): a finger's flexion \
                  axes should be nearly parallel, so the single DIP marker's arc did not determine its plane; \
                  the MCP flexion axis uses the PIP axis alone. Widen the DIP range or add a DIP marker",
@@ -855,14 +1076,14 @@ pub fn calibrate(
         "axis, parallel to the IP axis",
     ) {
         Ok(((line, _), w)) => {
-            c.warnings.extend(w);
+            warnings.extend(w);
             Line {
                 point: line.point,
                 dir: ip_line.dir,
             }
         }
         Err(e) => {
-            c.warnings.push(format!(
+            warnings.push(format!(
                 "thumb_mcp axis: no fit with the IP axis's direction held ({e}); its free fit's point is used"
             ));
             Line {
@@ -966,16 +1187,382 @@ pub fn calibrate(
     }
 
     // Abduction axes: radial positive on both hands (see the module docs).
-    if protocol.side == crate::model::Side::Left {
+    if c.protocol.side == crate::model::Side::Left {
         for s in solved.values_mut() {
             s.abduction = s.abduction.map(|a| -a);
         }
     }
 
+    Ok(Solution {
+        solved,
+        warnings,
+        extras,
+    })
+}
+
+/// One replicate's estimates: centre, flexion axis and abduction axis of every joint, lab at frame 0.
+type Replicate = BTreeMap<JointId, (Point3<f64>, Unit<Vector3<f64>>, Option<Unit<Vector3<f64>>>)>;
+
+/// The seed of bootstrap replicate `r`.
+fn replicate_seed(base: u64, r: usize) -> u64 {
+    use crate::experiments::splitmix64;
+    splitmix64(splitmix64(base ^ 0x424F_4F54) ^ r as u64)
+}
+
+/// `data` with its frames taken in the order of `frames`.
+fn resample(data: &MarkerData, frames: &[usize]) -> MarkerData {
+    MarkerData {
+        points: data
+            .points
+            .iter()
+            .map(|m| frames.iter().map(|&f| m[f]).collect())
+            .collect(),
+        warnings: Vec::new(),
+        ..data.clone()
+    }
+}
+
+/// The block bootstrap of the whole calibration ([`crate::uncertainty`]):
+/// the regions of every joint, how they were made, and warnings.
+fn run_bootstrap(
+    c: &Calib,
+    solved: &BTreeMap<JointId, Solved>,
+    extras: &[Extras],
+) -> (
+    BootstrapInfo,
+    BTreeMap<JointId, JointConfidence>,
+    Vec<String>,
+) {
+    let n = c.data.n_frames();
+    let lags: Vec<usize> = extras
+        .iter()
+        .map(|e| decorrelation_lag(&e.residual.values_mm))
+        .filter(|l| *l > 0)
+        .collect();
+    let tau = if lags.is_empty() {
+        0
+    } else {
+        (lags.iter().sum::<usize>() as f64 / lags.len() as f64).round() as usize
+    };
+    let block = block_length(n, tau);
+    let refit = match c.opts.method {
+        CalMethod::Esm | CalMethod::Geometric => CalMethod::Geometric,
+        CalMethod::Cfs => CalMethod::Cfs,
+    };
+    let rep_opts = CalibrationOptions {
+        method: refit,
+        bootstrap: 0,
+        ..*c.opts
+    };
+    let starts: Starts = c.record.lock().map(|r| r.clone()).unwrap_or_default();
+    let starts = &starts;
+    let replicates: Vec<Result<Replicate, String>> = (0..c.opts.bootstrap)
+        .into_par_iter()
+        .map(|r| {
+            let seed = replicate_seed(c.opts.seed, r);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            // Frame 0 stays first: the reference pose, redrawn below.
+            let mut idx = Vec::with_capacity(n + 1);
+            idx.push(0);
+            idx.extend(block_indices(n, block, splitmix(seed)));
+            let mut frames = BTreeMap::new();
+            for (seg, sf) in &c.frames {
+                let pose0 = c.pose0(*seg);
+                // The reference pose redrawn: the template at frame 0 with fresh
+                // noise of the segment's own size (σ from its template fit).
+                let sd = segment_noise_sd(sf);
+                let moved: Vec<Option<Point3<f64>>> = sf
+                    .reference
+                    .iter()
+                    .map(|m| Some(pose0 * (m + normal3(&mut rng) * sd)))
+                    .collect();
+                let redrawn = fit_rigid(&sf.reference, &moved).unwrap_or(pose0);
+                let mut lab: Vec<Option<Isometry3<f64>>> =
+                    idx.iter().map(|&i| sf.lab_from_segment[i]).collect();
+                lab[0] = Some(redrawn);
+                frames.insert(
+                    *seg,
+                    SegmentFrames {
+                        reference: sf.reference.clone(),
+                        lab_from_segment: lab,
+                        rms_mm: sf.rms_mm,
+                    },
+                );
+            }
+            let data = resample(c.data, &idx);
+            let cr = Calib {
+                data: &data,
+                protocol: c.protocol,
+                opts: &rep_opts,
+                frames,
+                warnings: Vec::new(),
+                replicate: true,
+                starts: Some(starts),
+                record: Default::default(),
+            };
+            solve(&cr)
+                .map(|s| {
+                    s.solved
+                        .into_iter()
+                        .map(|(j, s)| (j, (s.center, s.flexion, s.abduction)))
+                        .collect()
+                })
+                .map_err(|e| e.to_string())
+        })
+        .collect();
+    let (bias, noise) = noise_bias(c, &rep_opts, starts);
+    let mut warnings = Vec::new();
+    let ok: Vec<&Replicate> = replicates.iter().filter_map(|r| r.as_ref().ok()).collect();
+    if let Some(Err(first)) = replicates.iter().find(|r| r.is_err()) {
+        warnings.push(format!(
+            "bootstrap: {} of {} replicates failed and were left out (the first: {first})",
+            replicates.len() - ok.len(),
+            replicates.len()
+        ));
+    }
+    if ok.len() < MIN_REPLICATES {
+        warnings.push(format!(
+            "bootstrap: only {} replicates succeeded, fewer than {MIN_REPLICATES}: no confidence regions",
+            ok.len()
+        ));
+    }
+    let zero = (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+    let mut confidence = BTreeMap::new();
+    for (j, est) in solved {
+        let (bc, bf, ba) = bias.get(j).copied().unwrap_or(zero);
+        let centers: Vec<Point3<f64>> = ok.iter().map(|r| r[j].0).collect();
+        let flex: Vec<Vector3<f64>> = ok.iter().map(|r| r[j].1.into_inner()).collect();
+        let abd: Vec<Vector3<f64>> = ok
+            .iter()
+            .filter_map(|r| r[j].2.map(|a| a.into_inner()))
+            .collect();
+        confidence.insert(
+            *j,
+            JointConfidence {
+                center: ellipsoid(&centers, &bc),
+                flexion: cone(&est.flexion, &flex, &bf),
+                abduction: est.abduction.and_then(|a| cone(&a, &abd, &ba)),
+            },
+        );
+    }
+    let info = BootstrapInfo {
+        replicates: replicates.len(),
+        succeeded: ok.len(),
+        block_frames: block,
+        level: LEVEL,
+        seed: c.opts.seed,
+        refit_method: refit.name().to_string(),
+        noise_replicates: noise.0,
+        noise_succeeded: noise.1,
+        noise_sd_mm: noise.2,
+    };
+    (info, confidence, warnings)
+}
+
+/// Per joint, the bias of centre, flexion and abduction axis.
+type Bias = BTreeMap<JointId, (Vector3<f64>, Vector3<f64>, Vector3<f64>)>;
+
+/// The bias that noise gives every estimate, by noise injection (see
+/// [`crate::uncertainty`]): the trial refitted with `opts` as it is and
+/// with fresh Gaussian noise of the trial's own size added to every marker,
+/// the segments tracked again; the mean change is the bias estimate.
+/// Returns the biases and (replicates, succeeded, σ mm).
+fn noise_bias(
+    c: &Calib,
+    opts: &CalibrationOptions,
+    starts: &Starts,
+) -> (Bias, (usize, usize, f64)) {
+    let count = c.opts.bootstrap.div_ceil(2);
+    // σ per coordinate from the segments' template fits: RMS² · m / (3m − 6).
+    let mut sds: Vec<f64> = c
+        .frames
+        .values()
+        .map(segment_noise_sd)
+        .filter(|s| s.is_finite())
+        .collect();
+    sds.sort_by(f64::total_cmp);
+    let sigma = sds.get(sds.len() / 2).copied().unwrap_or(0.0);
+    let refit = |data: &MarkerData, frames: Option<&BTreeMap<SegmentId, SegmentFrames>>| {
+        let mut cr = Calib {
+            data,
+            protocol: c.protocol,
+            opts,
+            frames: frames.cloned().unwrap_or_default(),
+            warnings: Vec::new(),
+            replicate: true,
+            starts: Some(starts),
+            record: Default::default(),
+        };
+        if frames.is_none() {
+            cr.track()?;
+        }
+        solve(&cr)
+    };
+    let Ok(base) = refit(c.data, Some(&c.frames)) else {
+        return (BTreeMap::new(), (count, 0, sigma));
+    };
+    if sigma.is_nan() || sigma <= 0.0 {
+        return (BTreeMap::new(), (0, 0, sigma));
+    }
+    let runs: Vec<Option<Solution>> = (0..count)
+        .into_par_iter()
+        .map(|r| {
+            let mut rng = ChaCha8Rng::seed_from_u64(replicate_seed(c.opts.seed ^ 0x4E4F_4953, r));
+            let mut data = c.data.clone();
+            data.warnings.clear();
+            for m in &mut data.points {
+                for p in m.iter_mut().flatten() {
+                    *p += normal3(&mut rng) * sigma;
+                }
+            }
+            refit(&data, None).ok()
+        })
+        .collect();
+    let ok: Vec<&Solution> = runs.iter().flatten().collect();
+    let mut bias = BTreeMap::new();
+    if ok.len() >= MIN_REPLICATES {
+        let n = ok.len() as f64;
+        let mean_axis = |est: &Unit<Vector3<f64>>, axes: Vec<Vector3<f64>>| {
+            let sum: Vector3<f64> = axes
+                .iter()
+                .map(|a| if a.dot(est) < 0.0 { -a } else { *a })
+                .sum();
+            sum.normalize() - est.into_inner()
+        };
+        for (j, b) in &base.solved {
+            let center = ok
+                .iter()
+                .map(|s| s.solved[j].center.coords)
+                .sum::<Vector3<f64>>()
+                / n
+                - b.center.coords;
+            let flexion = mean_axis(
+                &b.flexion,
+                ok.iter()
+                    .map(|s| s.solved[j].flexion.into_inner())
+                    .collect(),
+            );
+            let abduction = match b.abduction {
+                Some(a) => mean_axis(
+                    &a,
+                    ok.iter()
+                        .filter_map(|s| s.solved[j].abduction.map(|x| x.into_inner()))
+                        .collect(),
+                ),
+                None => Vector3::zeros(),
+            };
+            bias.insert(*j, (center, flexion, abduction));
+        }
+    }
+    (bias, (count, ok.len(), sigma))
+}
+
+/// σ per coordinate of a segment's markers about its template: the template
+/// fit's RMS distance r over m markers leaves 3m − 6 degrees of freedom, so
+/// σ² = r² · m / (3m − 6).
+fn segment_noise_sd(sf: &SegmentFrames) -> f64 {
+    let m = sf.reference.len() as f64;
+    sf.rms_mm * (m / (3.0 * m - 6.0)).sqrt()
+}
+
+/// A vector of three independent standard normal draws (Box–Muller).
+fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    let mut one = || {
+        let u: f64 = 1.0 - rng.random::<f64>();
+        let v: f64 = rng.random();
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    Vector3::new(one(), one(), one())
+}
+
+fn splitmix(x: u64) -> u64 {
+    crate::experiments::splitmix64(x)
+}
+
+/// Calibrates the hand model from one trial in which every DoF moves.
+///
+/// # Errors
+/// - [`ErrorKind::UnknownMarker`] listing every protocol marker missing from
+///   the file, with the closest labels present;
+/// - [`ErrorKind::Fit`] when a segment's frame cannot be built (collinear
+///   markers, too few frames, undefined at frame 0) or a joint's fit refuses
+///   its data; the message names the file, the joint and the markers.
+pub fn calibrate(
+    data: &MarkerData,
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+) -> Result<ModelJson, Error> {
+    calibrate_full(data, protocol, opts).map(|c| c.model)
+}
+
+/// [`calibrate`], with the residual series of every fit as well (for the report).
+///
+/// # Errors
+/// As [`calibrate`]. A bootstrap replicate that fails is counted in
+/// [`crate::uncertainty::BootstrapInfo::succeeded`], never an error.
+pub fn calibrate_full(
+    data: &MarkerData,
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+) -> Result<Calibration, Error> {
+    let missing: Vec<String> = protocol
+        .all_labels()
+        .into_iter()
+        .filter(|l| data.marker_index(l).is_none())
+        .collect();
+    if !missing.is_empty() {
+        return Err(trial::missing_labels(
+            data,
+            &missing,
+            protocol.all_labels().len(),
+            "the protocol's",
+        ));
+    }
+    let mut c = Calib {
+        data,
+        protocol,
+        opts,
+        frames: BTreeMap::new(),
+        warnings: data
+            .warnings
+            .iter()
+            .map(|w| format!("{}: {w}", data.source))
+            .collect(),
+        replicate: false,
+        starts: None,
+        record: Default::default(),
+    };
+    c.track()?;
+    let Solution {
+        mut solved,
+        warnings: solve_warnings,
+        extras,
+    } = solve(&c)?;
+    c.warnings.extend(solve_warnings);
+    let (bootstrap, confidence) = if opts.bootstrap > 0 {
+        let (info, conf, w) = run_bootstrap(&c, &solved, &extras);
+        c.warnings.extend(w);
+        (Some(info), conf)
+    } else {
+        (None, BTreeMap::new())
+    };
+    let mut checks: BTreeMap<JointId, Vec<RomCheck>> = BTreeMap::new();
+    for e in &extras {
+        if let Some(w) = &e.check.warning {
+            c.warnings.push(w.clone());
+        }
+        checks
+            .entry(e.residual.joint)
+            .or_default()
+            .push(e.check.clone());
+    }
+
     // The model file.
     let mut joints = BTreeMap::new();
     for j in JointId::all() {
-        let s = &solved[&j];
+        let Some(s) = solved.remove(&j) else {
+            unreachable!("the chain solves every joint")
+        };
         let parent = c.pose0(j.parent());
         let to_parent =
             |v: &Unit<Vector3<f64>>| vec3(&(parent.rotation.inverse() * v.into_inner()));
@@ -1006,7 +1593,9 @@ pub fn calibrate(
                     y: vec3(&y),
                     z: vec3(&z),
                 }),
-                quality: Some(Value::Array(s.quality.clone())),
+                quality: Some(Value::Array(s.quality)),
+                confidence: confidence.get(&j).cloned(),
+                rom_check: checks.remove(&j).unwrap_or_default(),
             },
         );
     }
@@ -1055,7 +1644,7 @@ pub fn calibrate(
             warnings.push(w);
         }
     }
-    Ok(ModelJson {
+    let model = ModelJson {
         handkin_version: env!("CARGO_PKG_VERSION").to_string(),
         side: protocol.side,
         method: opts.method.name().to_string(),
@@ -1063,6 +1652,13 @@ pub fn calibrate(
         reference_frame: 0,
         segments,
         joints,
+        bootstrap,
         warnings,
+    };
+    Ok(Calibration {
+        model,
+        residuals: extras.into_iter().map(|e| e.residual).collect(),
+        rate_hz: data.rate_hz,
+        first_frame: data.first_frame,
     })
 }

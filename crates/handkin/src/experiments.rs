@@ -86,7 +86,7 @@ use handkin_fit::{
     AxisMethod, AxisOptions, CenterMethod, CenterOptions, EsOptions, FitErrorKind, estimate_center,
     fit_axis,
 };
-use nalgebra::{Matrix3, Matrix4, Point3, Vector3, Vector4};
+use nalgebra::Vector3;
 use rayon::prelude::*;
 
 use crate::sim::{ArtifactDirection, JointTrial, NoiseModel};
@@ -601,72 +601,9 @@ pub fn precision_limit(experiment: Experiment, condition: &Condition, settings: 
     let sigma = settings.noise_model.sd(condition.noise_mm);
     let clean = sim.clean();
     match experiment.target() {
-        Target::Center => {
-            let c = sim.true_center().coords;
-            let mut jtj = Matrix3::zeros();
-            for m in &clean {
-                let us: Vec<Vector3<f64>> = m.iter().map(|p| (p.coords - c).normalize()).collect();
-                let mean = us.iter().sum::<Vector3<f64>>() / us.len() as f64;
-                for u in &us {
-                    let d = u - mean;
-                    jtj += d * d.transpose();
-                }
-            }
-            match jtj.try_inverse() {
-                Some(inv) if inv.trace() >= 0.0 => sigma * inv.trace().sqrt(),
-                _ => f64::INFINITY,
-            }
-        }
-        Target::Axis => {
-            let jtj = circle_normal_matrix(&clean);
-            match jtj.try_inverse() {
-                Some(inv) if inv[(0, 0)] + inv[(1, 1)] >= 0.0 => {
-                    (sigma * (inv[(0, 0)] + inv[(1, 1)]).sqrt()).to_degrees()
-                }
-                _ => f64::INFINITY,
-            }
-        }
+        Target::Center => crate::gate::center_limit_mm(&clean, &sim.true_center(), sigma),
+        Target::Axis => crate::gate::axis_limit_deg(&clean, sigma),
     }
-}
-
-/// The circle-fit residuals of `markers` about the axis tilted by (θ₁, θ₂)
-/// from z and shifted by (φ₁, φ₂) in x and y: per marker, h − h̄ and ρ − ρ̄.
-fn circle_residuals(markers: &[Vec<Point3<f64>>], q: &Vector4<f64>) -> Vec<f64> {
-    let a = Vector3::new(q[0], q[1], 1.0).normalize();
-    let x0 = Vector3::new(q[2], q[3], 0.0);
-    let mut out = Vec::new();
-    for m in markers {
-        let hs: Vec<f64> = m.iter().map(|p| a.dot(&(p.coords - x0))).collect();
-        let rs: Vec<f64> = m
-            .iter()
-            .zip(&hs)
-            .map(|(p, h)| ((p.coords - x0) - a * *h).norm())
-            .collect();
-        let n = m.len() as f64;
-        let hbar = hs.iter().sum::<f64>() / n;
-        let rbar = rs.iter().sum::<f64>() / n;
-        out.extend(hs.iter().map(|h| h - hbar));
-        out.extend(rs.iter().map(|r| r - rbar));
-    }
-    out
-}
-
-/// JᵀJ of [`circle_residuals`] at the true axis, J by central differences.
-fn circle_normal_matrix(markers: &[Vec<Point3<f64>>]) -> Matrix4<f64> {
-    const STEP: f64 = 1e-6;
-    let cols: Vec<Vec<f64>> = (0..4)
-        .map(|k| {
-            let mut up = Vector4::zeros();
-            up[k] = STEP;
-            let plus = circle_residuals(markers, &up);
-            let minus = circle_residuals(markers, &(-up));
-            plus.iter()
-                .zip(&minus)
-                .map(|(p, m)| (p - m) / (2.0 * STEP))
-                .collect()
-        })
-        .collect();
-    Matrix4::from_fn(|r, c| cols[r].iter().zip(&cols[c]).map(|(a, b)| a * b).sum())
 }
 
 /// A number the paper reports, with the condition it belongs to.
@@ -1171,6 +1108,7 @@ pub mod table2 {
                     let opts = CalibrationOptions {
                         method,
                         seed: es_seed(settings.sim_options(t).seed),
+                        ..CalibrationOptions::default()
                     };
                     let model = calibrate(&sim.markers, &protocol, &opts)
                         .map_err(|e| format!("trial {t}: {e}"))?;

@@ -15,15 +15,19 @@
 
 pub mod angles;
 pub mod calibrate;
+pub mod coverage;
 mod error;
 pub mod experiments;
+pub mod gate;
 pub mod joint;
 pub mod model;
 pub mod pose;
 pub mod protocol;
 pub mod repeatability;
+pub mod report;
 pub mod sim;
 pub mod trial;
+pub mod uncertainty;
 pub mod virtual_hand;
 
 pub use error::{Error, ErrorKind};

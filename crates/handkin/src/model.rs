@@ -255,6 +255,14 @@ pub struct JointJson {
     /// How well the data supported this joint (calibration only).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub quality: Option<serde_json::Value>,
+    /// 95% confidence regions of the centre and axes, from the block
+    /// bootstrap (calibration with `--bootstrap N`, N > 0, only).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub confidence: Option<crate::uncertainty::JointConfidence>,
+    /// The range-of-motion gate: the error expected for the range and noise
+    /// this joint's fit saw (calibration only).
+    #[serde(skip_serializing_if = "Vec::is_empty", default)]
+    pub rom_check: Vec<crate::gate::RomCheck>,
 }
 
 /// One segment of the model file: its markers in its own technical frame.
@@ -284,6 +292,9 @@ pub struct ModelJson {
     pub segments: BTreeMap<String, SegmentJson>,
     /// Joint id → its centre and axes.
     pub joints: BTreeMap<String, JointJson>,
+    /// How the confidence regions were obtained (calibration with a bootstrap only).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub bootstrap: Option<crate::uncertainty::BootstrapInfo>,
     /// Warnings of the calibration, each once.
     #[serde(default)]
     pub warnings: Vec<String>,

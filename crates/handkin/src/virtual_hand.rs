@@ -1234,6 +1234,8 @@ fn truth(
                     z: vec3(&z),
                 }),
                 quality: None,
+                confidence: None,
+                rom_check: Vec::new(),
             },
         );
     }
@@ -1280,6 +1282,7 @@ fn truth(
         reference_frame: 0,
         segments,
         joints,
+        bootstrap: None,
         warnings: Vec::new(),
     })
 }

@@ -1,0 +1,199 @@
+//! The bootstrap's confidence regions and the range-of-motion gate, on the
+//! virtual hand.
+
+use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate, calibrate_full};
+use handkin::coverage::coverage;
+use handkin::model::{JointId, Side};
+use handkin::protocol::Protocol;
+use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use nalgebra::{Point3, Unit, Vector3};
+
+fn protocol() -> Protocol {
+    Protocol::paper42(Side::Right)
+}
+
+fn trial(noise: f64, artifact: f64, seed: u64, motion: HandMotion) -> SimTrial {
+    let opts = SimOptions {
+        noise_mm: noise,
+        artifact_mm: artifact,
+        rate_hz: 20.0,
+        seed,
+        motion,
+        ..SimOptions::default()
+    };
+    simulate(&VirtualHand::adult_male_right(), &opts, &protocol()).unwrap()
+}
+
+fn opts(bootstrap: usize) -> CalibrationOptions {
+    CalibrationOptions {
+        method: CalMethod::Geometric,
+        bootstrap,
+        ..CalibrationOptions::default()
+    }
+}
+
+fn p(a: [f64; 3]) -> Point3<f64> {
+    Point3::new(a[0], a[1], a[2])
+}
+
+fn v(a: [f64; 3]) -> Vector3<f64> {
+    Vector3::new(a[0], a[1], a[2])
+}
+
+#[test]
+fn every_joint_gets_its_regions_and_the_same_seed_gives_the_same_bits() {
+    let sim = trial(1.0, 1.0, 11, HandMotion::standard());
+    let a = calibrate_full(&sim.markers, &protocol(), &opts(12)).unwrap();
+    let info = a.model.bootstrap.as_ref().expect("bootstrap info");
+    // At 20 Hz the thumb MCP's short arc is near the noise-to-motion refusal,
+    // and a replicate may cross it: counted and warned about, never silent.
+    assert_eq!(info.replicates, 12);
+    assert!(info.succeeded >= 9, "{info:?}");
+    if info.succeeded < 12 {
+        assert!(
+            a.model.warnings.iter().any(|w| w.starts_with(&format!(
+                "bootstrap: {} of 12 replicates failed",
+                12 - info.succeeded
+            ))),
+            "{:?}",
+            a.model.warnings
+        );
+    }
+    assert!(info.block_frames >= 1 && info.noise_sd_mm > 0.0, "{info:?}");
+    for j in JointId::all() {
+        let c = a.model.joints[&j.id()]
+            .confidence
+            .as_ref()
+            .expect("regions");
+        let e = c.center.as_ref().expect("centre region");
+        assert!(
+            e.semi_axes_mm.iter().all(|s| s.is_finite() && *s > 0.0),
+            "{j}: {e:?}"
+        );
+        assert!(e.semi_axes_mm[0] >= e.semi_axes_mm[2]);
+        let f = c.flexion.as_ref().expect("flexion cone");
+        assert!(
+            f.half_angle_deg > 0.0 && f.half_angle_deg <= 90.0,
+            "{j}: {f:?}"
+        );
+        assert_eq!(c.abduction.is_some(), j.dof() == 2, "{j}");
+    }
+    let b = calibrate_full(&sim.markers, &protocol(), &opts(12)).unwrap();
+    assert_eq!(a.model, b.model);
+    // The regions change with the seed; the estimates do not (geometric is deterministic).
+    let other = CalibrationOptions {
+        seed: 99,
+        ..opts(12)
+    };
+    let c = calibrate_full(&sim.markers, &protocol(), &other).unwrap();
+    let w = &JointId::Wrist.id();
+    assert_eq!(a.model.joints[w].center, c.model.joints[w].center);
+    assert_ne!(a.model.joints[w].confidence, c.model.joints[w].confidence);
+}
+
+#[test]
+fn without_a_bootstrap_there_are_no_regions_and_the_model_is_unchanged() {
+    let sim = trial(1.0, 1.0, 12, HandMotion::standard());
+    let with = calibrate(&sim.markers, &protocol(), &opts(12)).unwrap();
+    let without = calibrate(&sim.markers, &protocol(), &opts(0)).unwrap();
+    assert!(without.bootstrap.is_none());
+    for j in JointId::all() {
+        let (a, b) = (&with.joints[&j.id()], &without.joints[&j.id()]);
+        assert!(b.confidence.is_none());
+        assert_eq!(a.center, b.center, "{j}");
+        assert_eq!(a.axes, b.axes, "{j}");
+    }
+}
+
+#[test]
+fn noise_free_data_give_regions_at_round_off_that_hold_the_truth() {
+    let sim = trial(0.0, 0.0, 13, HandMotion::standard());
+    let cal = calibrate_full(&sim.markers, &protocol(), &opts(12)).unwrap();
+    for j in JointId::all() {
+        let (est, truth) = (&cal.model.joints[&j.id()], &sim.truth.joints[&j.id()]);
+        let c = est.confidence.as_ref().unwrap();
+        let e = c.center.as_ref().unwrap();
+        assert!(e.semi_axes_mm[0] < 1e-3, "{j}: {e:?}");
+        assert!(e.contains(&p(est.center), &p(truth.center)), "{j}");
+        let f = c.flexion.as_ref().unwrap();
+        assert!(f.half_angle_deg < 1e-3, "{j}: {f:?}");
+        assert!(
+            f.contains(
+                &Unit::new_normalize(v(est.axes.flexion)),
+                &v(truth.axes.flexion)
+            ),
+            "{j}"
+        );
+    }
+}
+
+#[test]
+fn residual_series_cover_every_frame_of_every_fit() {
+    let sim = trial(1.0, 1.0, 14, HandMotion::standard());
+    let cal = calibrate_full(&sim.markers, &protocol(), &opts(0)).unwrap();
+    // 17 fits: 6 centres (wrist, TM, MCPs), 10 axes (PIPs, DIPs, thumb MCP and IP) and the wrist flexion axis.
+    assert_eq!(cal.residuals.len(), 17);
+    let n = sim.markers.n_frames();
+    for r in &cal.residuals {
+        assert_eq!(r.values_mm.len(), n, "{}", r.joint);
+        let present: Vec<f64> = r.values_mm.iter().flatten().copied().collect();
+        assert!(present.len() > n / 10, "{} {}", r.joint, r.fit);
+        let rms = (present.iter().map(|x| x * x).sum::<f64>() / present.len() as f64).sqrt();
+        // 1 mm uniform noise: sd 0.29 mm per coordinate; the residuals are of that order.
+        assert!(rms > 0.05 && rms < 2.0, "{} {}: {rms}", r.joint, r.fit);
+    }
+    assert_eq!(cal.rate_hz, 20.0);
+}
+
+#[test]
+fn a_short_pip_range_is_warned_with_the_range_that_would_do() {
+    // The index PIP flexes to a quarter of its usual peak.
+    let mut motion = HandMotion::standard();
+    for e in &mut motion.excursions {
+        if e.joint == JointId::Pip(handkin::model::Finger::Index) && e.dof == Dof::Flexion {
+            e.peak_deg *= 0.25;
+        }
+    }
+    let sim = trial(1.0, 0.0, 15, motion);
+    let model = calibrate(&sim.markers, &protocol(), &opts(0)).unwrap();
+    let pip = &model.joints["index_pip"];
+    let check = &pip.rom_check[0];
+    assert_eq!(check.quantity, "flexion axis");
+    assert!(check.rom_deg < 40.0, "{check:?}");
+    assert!(check.expected_error > 1.0, "{check:?}");
+    let w = check.warning.as_ref().expect("a warning");
+    println!("the gate says: {w}");
+    assert!(w.starts_with("index PIP: flexion range"), "{w}");
+    assert!(model.warnings.contains(w));
+    // The full-range PIPs of the other fingers pass at this noise.
+    let middle = &model.joints["middle_pip"].rom_check[0];
+    assert!(middle.warning.is_none(), "{middle:?}");
+    assert!(middle.expected_error < check.expected_error);
+    // Every joint is checked; the wrist twice (centre and flexion axis).
+    for j in JointId::all() {
+        let n = model.joints[&j.id()].rom_check.len();
+        assert_eq!(n, if j == JointId::Wrist { 2 } else { 1 }, "{j}");
+    }
+}
+
+#[test]
+fn without_noise_or_artefact_the_regions_cover_the_truth() {
+    // A small run of the coverage check (VALIDATION.md reports 100 trials):
+    // with noise alone, the regions must hold the truth most of the time.
+    let sim = SimOptions {
+        rate_hz: 20.0,
+        artifact_mm: 0.0,
+        ..SimOptions::default()
+    };
+    let c = coverage(
+        &VirtualHand::adult_male_right(),
+        &protocol(),
+        &sim,
+        &opts(20),
+        4,
+    )
+    .unwrap();
+    let all = c.overall();
+    assert_eq!(all.trials, 4 * (16 + 16 + 6));
+    assert!(all.rate() >= 0.8, "{}", c.markdown());
+}
