@@ -43,9 +43,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Describe a marker file: format, frames, rate, units, labels, gaps.
     Inspect(inspect::InspectArgs),
-    /// Reproduce the paper's validation: Fig. 7, Fig. 8, Table 1 (single joints) and Table 2 (the whole hand).
+    /// Reproduce the paper's validation: Fig. 7, Fig. 8, Table 1 (single joints), Table 2 (the whole hand) and Fig. 9 (repeatability).
     Reproduce(reproduce::ReproduceArgs),
-    /// Repeatability of every joint over several trials of one subject.
+    /// Repeatability of every joint over several trials of one subject (--windows: of one centre over one trial).
     Repeatability(repeatability_cmd::RepeatabilityArgs),
     /// Simulate a whole-hand trial of the virtual hand, with its true model and angles.
     Simulate(simulate::SimulateArgs),

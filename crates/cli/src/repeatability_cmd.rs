@@ -13,6 +13,18 @@
 //! virtual hand that differ only in their noise's seed (the paper's Fig. 9
 //! without a subject: a floor for real trials, not a prediction).
 //!
+//! With `FILE --windows K --markers … --frame-markers …` the command
+//! measures one centre instead of the hand: the centre about which the
+//! markers rotate in the frame of the frame markers, fitted in each of K
+//! contiguous time windows of the one trial
+//! ([`handkin::repeatability::windows`]). It is the stand-in for trials when
+//! there is only one, and how the machinery is shown on real skin markers
+//! (a hip, since no public 42-marker hand recording exists). `--json` prints
+//! the same `trials` (the windows fitted) and `joints.<name>.center_sd_mm`
+//! as for trials, with an empty `axis_sd_deg`, plus every window's fit;
+//! `--out DIR` writes `repeatability.csv` with the same columns, the axis
+//! cells empty, and no chart.
+//!
 //! With `--out DIR`, two files are written there (each atomically):
 //! - `repeatability.csv`: every trial's estimate of every joint in the common
 //!   frame;
@@ -23,12 +35,14 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context as _;
-use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
-use handkin::model::ModelJson;
+use handkin::calibrate::{CalMethod, CalibrationOptions};
 use handkin::model::Side;
-use handkin::repeatability::{Repeatability, repeatability, simulated};
+use handkin::repeatability::{
+    Repeatability, WindowRepeatability, calibrate_trials, repeatability, simulated, windows,
+};
 use handkin::virtual_hand::{SimOptions, VirtualHand};
-use handkin_fit::DEFAULT_SEED;
+use handkin_fit::{CenterOptions, DEFAULT_SEED, EsOptions};
+use handkin_io::MarkerData;
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
@@ -40,9 +54,24 @@ pub const CSV_HEADER: &str = "trial,file,joint,center_x,center_y,center_z,flexio
 /// Arguments of `handkin repeatability`.
 #[derive(Debug, clap::Args)]
 pub struct RepeatabilityArgs {
-    /// The trials (TRC, C3D or TSV) of one subject, each one in which every joint moves.
+    /// The trials (TRC, C3D or TSV) of one subject, each one in which every joint moves
+    /// (with --windows: one trial).
     #[arg(required_unless_present = "simulate", conflicts_with = "simulate", num_args = 1..)]
     pub files: Vec<PathBuf>,
+    /// Instead of the whole hand over several trials: one centre over K contiguous
+    /// time windows of one trial (needs --markers and --frame-markers).
+    #[arg(long, value_name = "K", requires_all = ["markers", "frame_markers"], conflicts_with = "simulate")]
+    pub windows: Option<usize>,
+    /// With --windows: the markers of the moving segment, comma-separated.
+    #[arg(long, value_delimiter = ',', requires = "windows")]
+    pub markers: Option<Vec<String>>,
+    /// With --windows: three or more markers of the proximal segment, whose
+    /// technical frame the centre is fitted in.
+    #[arg(long, value_delimiter = ',', requires = "windows")]
+    pub frame_markers: Option<Vec<String>>,
+    /// With --windows: the name of the joint in the output.
+    #[arg(long, default_value = "joint", requires = "windows")]
+    pub joint: String,
     /// Instead of files: N simulated trials of the virtual hand, differing only in
     /// the seed of their noise (Fig. 9 without a subject; a floor, not a prediction).
     #[arg(long, value_name = "N")]
@@ -54,7 +83,7 @@ pub struct RepeatabilityArgs {
     #[arg(long, default_value_t = handkin::virtual_hand::DEFAULT_SEED, requires = "simulate")]
     pub sim_seed: u64,
     /// The marker protocol (TOML); default: the paper's 42 markers.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "windows")]
     pub protocol: Option<PathBuf>,
     /// The estimator for every joint: esm, cfs or geometric.
     #[arg(long, default_value = "esm")]
@@ -78,6 +107,9 @@ struct Failure {
 
 /// Runs `handkin repeatability`.
 pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
+    if let Some(k) = a.windows {
+        return run_windows(a, k);
+    }
     let protocol = load_protocol(&a.protocol, &None)?;
     let opts = CalibrationOptions {
         method: a.method,
@@ -97,33 +129,41 @@ pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
         let rep = simulated(&hand, &protocol, &sim, &opts, n)?;
         return report(a, &rep, &[]);
     }
-    // par_iter keeps the input order in what it collects.
-    let results: Vec<(String, anyhow::Result<ModelJson>)> = a
+    // par_iter keeps the input order in what it collects. The reader's errors
+    // name the file already; the calibration's are prefixed with it.
+    let read: Vec<(String, Result<MarkerData, handkin::Error>)> = a
         .files
         .par_iter()
-        .map(|f| {
-            let name = f.display().to_string();
-            // The reader's errors name the file already; the calibration's need it.
-            let r = handkin::trial::read(f)
-                .map_err(anyhow::Error::from)
-                .and_then(|d| {
-                    calibrate(&d, &protocol, &opts)
-                        .with_context(|| format!("{name}: the calibration failed"))
-                });
-            (name, r)
-        })
+        .map(|f| (f.display().to_string(), handkin::trial::read(f)))
         .collect();
-    let mut models = Vec::new();
     let mut failures = Vec::new();
-    for (name, r) in results {
+    let mut data = Vec::new();
+    for (name, r) in read {
+        match r {
+            Ok(d) => data.push((name, d)),
+            Err(e) => failures.push(Failure {
+                file: name,
+                error: e.to_string(),
+            }),
+        }
+    }
+    let trials: Vec<(String, &MarkerData)> = data.iter().map(|(n, d)| (n.clone(), d)).collect();
+    let mut models = Vec::new();
+    for (name, r) in calibrate_trials(&trials, &protocol, &opts) {
         match r {
             Ok(m) => models.push((name, m)),
             Err(e) => failures.push(Failure {
                 file: name,
-                error: format!("{e:#}"),
+                error: e.to_string(),
             }),
         }
     }
+    // In the order given, whichever step failed.
+    failures.sort_by_key(|f| {
+        a.files
+            .iter()
+            .position(|p| p.display().to_string() == f.file)
+    });
     for f in &failures {
         eprintln!("warning: left out {}: {}", f.file, f.error);
     }
@@ -392,5 +432,184 @@ fn svg(rep: &Repeatability, method: CalMethod) -> String {
         &flexion,
     );
     out.push_str("</svg>\n");
+    out
+}
+
+/// Runs `handkin repeatability FILE --windows K`: one centre over K windows of one trial.
+fn run_windows(a: &RepeatabilityArgs, k: usize) -> anyhow::Result<()> {
+    let [file] = a.files.as_slice() else {
+        anyhow::bail!(
+            "--windows takes exactly one trial, got {} files",
+            a.files.len()
+        );
+    };
+    let (Some(moving), Some(frame)) = (&a.markers, &a.frame_markers) else {
+        anyhow::bail!("--windows needs --markers and --frame-markers");
+    };
+    let data = handkin::trial::read(file)?;
+    let opts = CenterOptions {
+        method: a.method.center(),
+        es: EsOptions {
+            seed: a.seed,
+            ..EsOptions::default()
+        },
+    };
+    let r = windows(&data, moving, frame, k, &opts)
+        .with_context(|| format!("handkin repeatability {} --windows {k}", file.display()))?;
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_atomic(
+            &dir.join("repeatability.csv"),
+            windows_csv(&r, &data, &a.joint).as_bytes(),
+        )?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&windows_json(&r, &data, a, frame))?
+        );
+    } else {
+        print_windows(&r, &data, a, frame);
+        if let Some(dir) = &a.out {
+            println!(
+                "estimates written to {}",
+                dir.join("repeatability.csv").display()
+            );
+        }
+    }
+    for w in &data.warnings {
+        eprintln!("warning: {}: {w}", data.source);
+    }
+    for f in &r.fits {
+        for w in &f.warnings {
+            eprintln!("warning: window {}: {w}", f.window);
+        }
+    }
+    for f in &r.failures {
+        eprintln!("warning: left out window {}: {}", f.window, f.error);
+    }
+    Ok(())
+}
+
+/// The file's own frame number of a 0-based index.
+fn frame_number(data: &MarkerData, index: usize) -> i64 {
+    data.first_frame + index as i64
+}
+
+fn windows_json(
+    r: &WindowRepeatability,
+    data: &MarkerData,
+    a: &RepeatabilityArgs,
+    frame: &[String],
+) -> Value {
+    let s = &r.spread;
+    let mut joints = serde_json::Map::new();
+    joints.insert(
+        a.joint.clone(),
+        json!({
+            "parent": frame.join(","),
+            "n": s.n,
+            "center_sd_mm": s.sd_mm,
+            "center_principal_sd_mm": s.principal_sd_mm,
+            "mean_center_in_parent": s.mean,
+            "axis_sd_deg": {},
+        }),
+    );
+    json!({
+        "file": r.source,
+        "method": a.method.name(),
+        "trials": s.n,
+        "windows": r.windows,
+        "frames": r.n_frames,
+        "reference_window": r.reference,
+        "window_fits": r.fits.iter().map(|w| json!({
+            "window": w.window,
+            "first_frame": w.first,
+            "last_frame": w.last,
+            "first_frame_number": frame_number(data, w.first),
+            "last_frame_number": frame_number(data, w.last),
+            "frames_used": w.frames_used,
+            "rom_deg": w.rom_deg,
+            "rms_mm": w.rms_mm,
+            "center_in_parent": w.center,
+            "warnings": w.warnings,
+        })).collect::<Vec<_>>(),
+        "failures": r.failures.iter().map(|f| json!({
+            "window": f.window,
+            "first_frame": f.first,
+            "last_frame": f.last,
+            "error": f.error,
+        })).collect::<Vec<_>>(),
+        "joints": joints,
+    })
+}
+
+fn print_windows(
+    r: &WindowRepeatability,
+    data: &MarkerData,
+    a: &RepeatabilityArgs,
+    frame: &[String],
+) {
+    println!(
+        "repeatability of {} over {} windows of {} (method {}), in the technical frame of {} \
+         (that of window {})",
+        a.joint,
+        r.windows,
+        r.source,
+        a.method,
+        frame.join(","),
+        r.reference
+    );
+    println!(
+        "  {:>6} {:>13} {:>5} {:>8} {:>7}  centre in the common frame, mm",
+        "window", "frames", "used", "RoM deg", "RMS mm"
+    );
+    for w in &r.fits {
+        println!(
+            "  {:>6} {:>13} {:>5} {:>8.1} {:>7.3}  ({:.2}, {:.2}, {:.2})",
+            w.window,
+            format!(
+                "{}–{}",
+                frame_number(data, w.first),
+                frame_number(data, w.last)
+            ),
+            w.frames_used,
+            w.rom_deg,
+            w.rms_mm,
+            w.center[0],
+            w.center[1],
+            w.center[2]
+        );
+    }
+    for f in &r.failures {
+        println!("  left out window {}: {}", f.window, f.error);
+    }
+    let s = &r.spread;
+    println!(
+        "  centre spread over {} windows: {:.3} mm RMS distance from the mean; principal SDs {:.3} {:.3} {:.3} mm",
+        s.n, s.sd_mm, s.principal_sd_mm[0], s.principal_sd_mm[1], s.principal_sd_mm[2]
+    );
+    println!(
+        "  Spread between windows of one trial, not error: the windows share the marker placement and the session."
+    );
+}
+
+fn windows_csv(r: &WindowRepeatability, data: &MarkerData, joint: &str) -> String {
+    let mut out = format!("{CSV_HEADER}\n");
+    for w in &r.fits {
+        let [cx, cy, cz] = w.center;
+        let _ = writeln!(
+            out,
+            "{},{},{},{cx},{cy},{cz},,,,,,",
+            w.window,
+            cell(&format!(
+                "{} [frames {}–{}]",
+                r.source,
+                frame_number(data, w.first),
+                frame_number(data, w.last)
+            )),
+            cell(joint)
+        );
+    }
     out
 }

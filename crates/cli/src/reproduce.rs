@@ -1,8 +1,10 @@
 //! `handkin reproduce`: the paper's single-joint validation (Fig. 7, Fig. 8,
-//! Table 1) and its whole-hand validation (Table 2) by Monte Carlo
-//! simulation, with the paper's numbers beside ours.
+//! Table 1), its whole-hand validation (Table 2) and its reliability result
+//! (Fig. 9) by Monte Carlo simulation, with the paper's numbers beside ours;
+//! and, in the report, the repeatability machinery on a real trial.
 //!
-//! The machinery is [`handkin::experiments`] (and its `table2` module); this module chooses the
+//! The machinery is [`handkin::experiments`] (and its `table2` and `fig9`
+//! modules); this module chooses the
 //! studies, shows progress, prints the side-by-side tables and writes the
 //! files (each written to a temporary file in the output directory, then
 //! renamed, so that a reader never sees half a file).
@@ -15,6 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use handkin::calibrate::CalMethod;
+use handkin::experiments::fig9::{Fig9Result, Fig9Settings};
 use handkin::experiments::table2::{self, Table2Result, Table2Settings};
 use handkin::experiments::{
     self, Condition, DEFAULT_SEED, DEFAULT_TRIALS, Experiment, Settings, Study, StudyResult,
@@ -22,14 +25,17 @@ use handkin::experiments::{
 use handkin::model::{Finger, JointId};
 use handkin::sim::{ArtifactDirection, NoiseModel};
 
+mod fig9;
+
 /// Arguments of `handkin reproduce`.
 #[derive(Debug, clap::Args)]
 pub struct ReproduceArgs {
     /// Which experiment: fig7, fig8, table1, table2 (the whole-hand
-    /// calibration) or all (the four).
-    #[arg(value_parser = ["fig7", "fig8", "table1", "table2", "all"])]
+    /// calibration), fig9 (repeatability over trials of one virtual subject)
+    /// or all (the five).
+    #[arg(value_parser = ["fig7", "fig8", "table1", "table2", "fig9", "all"])]
     pub which: String,
-    /// Random trials per condition (for table2: simulated whole-hand trials).
+    /// Random trials per condition (for table2 and fig9: simulated whole-hand trials).
     #[arg(long, default_value_t = DEFAULT_TRIALS)]
     pub trials: usize,
     /// Base seed; every trial's seed is derived from it, the experiment, the condition and the trial index.
@@ -47,7 +53,7 @@ pub struct ReproduceArgs {
     /// Factor applied to the distances of the markers from the joint.
     #[arg(long, default_value_t = 1.0)]
     pub marker_scale: f64,
-    /// Sampling rate of table2's simulated trials, Hz (the paper: 100; lower is faster).
+    /// Sampling rate of table2's and fig9's simulated trials, Hz (the paper: 100; lower is faster).
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
     /// Worker threads (default: the available parallelism).
@@ -57,6 +63,13 @@ pub struct ReproduceArgs {
     /// marker layout) and write a Markdown report of everything to this file.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// With `all --report`: the real trial whose hip centre the report's
+    /// real-data section measures over time windows (biobuddy's right hip).
+    #[arg(
+        long,
+        default_value = "testdata/biobuddy/derived/right_hip_frames1-499.trc"
+    )]
+    pub hip_trial: PathBuf,
 }
 
 /// Runs `handkin reproduce`.
@@ -73,11 +86,20 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     if !(args.rate.is_finite() && args.rate > 0.0) {
         anyhow::bail!("--rate must be a positive number, not {}", args.rate);
     }
-    let (experiments, with_table2): (Vec<Experiment>, bool) = match args.which.as_str() {
-        "all" => (Experiment::ALL.to_vec(), true),
-        "table2" => (Vec::new(), true),
-        w => (vec![w.parse().map_err(anyhow::Error::msg)?], false),
-    };
+    let (experiments, with_table2, with_fig9): (Vec<Experiment>, bool, bool) =
+        match args.which.as_str() {
+            "all" => (Experiment::ALL.to_vec(), true, true),
+            "table2" => (Vec::new(), true, false),
+            "fig9" => (Vec::new(), false, true),
+            w => (vec![w.parse().map_err(anyhow::Error::msg)?], false, false),
+        };
+    if with_fig9 && args.trials < 2 {
+        anyhow::bail!(
+            "--trials {}: fig9 (also part of all) needs at least 2 trials, since repeatability \
+             is a spread between trials",
+            args.trials
+        );
+    }
     let settings = Settings {
         trials: args.trials,
         seed: args.seed,
@@ -149,6 +171,28 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     } else {
         None
     };
+    let f9 = if with_fig9 {
+        let settings = Fig9Settings {
+            trials: args.trials,
+            seed: args.seed,
+            rate_hz: args.rate,
+            noise_model: args.noise_model,
+            ..Fig9Settings::default()
+        };
+        let (r, t) = fig9::run(&pool, &settings, threads)?;
+        fig9::write(&args.out, &r)?;
+        print!("{}", fig9::side_by_side(&r));
+        println!(
+            "{} calibrations in {:.1} s on {threads} thread{}; files in {}",
+            settings.units(),
+            t.as_secs_f64(),
+            if threads == 1 { "" } else { "s" },
+            args.out.display()
+        );
+        Some((r, t))
+    } else {
+        None
+    };
 
     if let Some(path) = &args.report {
         let variants = sensitivity_studies(&experiments, &settings);
@@ -188,7 +232,21 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             no_artifact: t2_noart.as_ref(),
             elapsed: *t,
         });
-        let text = report(&ctx, &results, &variants, &vresults, t2ctx.as_ref());
+        // The real trial, for `all` only: the report of a single experiment stays about it.
+        let real = if args.which == "all" {
+            let (section, csv) = fig9::real_data(&args.hip_trial, &args.out);
+            if let Some(csv) = csv {
+                write_atomic(&args.out.join("real_hip_windows.csv"), csv.as_bytes())?;
+            }
+            Some(section)
+        } else {
+            None
+        };
+        let extra = Extra {
+            fig9: f9.as_ref().map(|(r, t)| (r, *t)),
+            real: real.as_deref(),
+        };
+        let text = report(&ctx, &results, &variants, &vresults, t2ctx.as_ref(), &extra);
         write_atomic(path, text.as_bytes())?;
         println!(
             "sensitivity: {} trials in {:.1} s; report written to {}",
@@ -1280,6 +1338,7 @@ fn report(
     variants: &[Variant],
     vresults: &[StudyResult],
     t2: Option<&Table2Report>,
+    extra: &Extra,
 ) -> String {
     let a = ctx.args;
     let base = results
@@ -1299,11 +1358,20 @@ fn report(
             .as_ref()
             .map_or(String::new(), |p| p.display().to_string())
     );
-    let _ = writeln!(
-        s,
-        "# Validation: the paper's single-joint{} experiments\n",
-        if t2.is_some() { " and whole-hand" } else { "" }
-    );
+    let kinds: Vec<&str> = [
+        (!results.is_empty()).then_some("single-joint"),
+        t2.is_some().then_some("whole-hand"),
+        extra.fig9.is_some().then_some("repeatability"),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let kinds = match kinds.as_slice() {
+        [] => String::new(),
+        [one] => format!(" {one}"),
+        [rest @ .., last] => format!(" {} and {last}", rest.join(", ")),
+    };
+    let _ = writeln!(s, "# Validation: the paper's{kinds} experiments\n");
     let _ = writeln!(
         s,
         "This file is generated; do not edit it by hand. It reproduces the simulated \
@@ -1311,11 +1379,22 @@ fn report(
          *Ann. Biomed. Eng.* 33:402–412 (section “Experimental Validation”, Fig. 7, Fig. 8 \
          and Table 1), with the simulator `handkin::sim`, the Monte Carlo runner \
          `handkin::experiments` and the estimators of `handkin-fit`{}. Regenerate it with\n",
-        if t2.is_some() {
-            ", and the whole-hand calibration of Table 2 (“Kinematic Chain”) with the \
-             virtual hand `handkin::virtual_hand` and `handkin::calibrate`"
-        } else {
-            ""
+        match (t2.is_some(), extra.fig9.is_some()) {
+            (true, true) => {
+                ", the whole-hand calibration of Table 2 (“Kinematic Chain”) with the \
+                 virtual hand `handkin::virtual_hand` and `handkin::calibrate`, and the \
+                 repeatability of Fig. 9 (“Real Movements”) over varied trials of one virtual \
+                 hand with `handkin::repeatability`, beside its accuracy"
+            }
+            (true, false) => {
+                ", and the whole-hand calibration of Table 2 (“Kinematic Chain”) with the \
+                 virtual hand `handkin::virtual_hand` and `handkin::calibrate`"
+            }
+            (false, true) => {
+                ", and the repeatability of Fig. 9 (“Real Movements”) over varied trials of \
+                 one virtual hand with `handkin::repeatability`, beside its accuracy"
+            }
+            (false, false) => "",
         }
     );
     let _ = writeln!(s, "```sh\ncargo run --release -- {command}\n```\n");
@@ -1324,6 +1403,14 @@ fn report(
         "(`--threads N` changes the speed, not the numbers.) The same command without \
          `--report` runs only the main experiments.\n"
     );
+    if extra.real.is_some() {
+        let _ = writeln!(
+            s,
+            "Its last section before the sensitivity runs applies the same repeatability \
+             machinery to a real functional trial (one hip centre over time windows), \
+             computed afresh from the file each time.\n"
+        );
+    }
     let _ = writeln!(s, "## Run\n");
     let _ = writeln!(
         s,
@@ -1355,6 +1442,16 @@ fn report(
             t.main.settings.trials,
             t.main.settings.units(),
             t.elapsed.as_secs_f64()
+        );
+    }
+    if let Some((r, t)) = extra.fig9 {
+        let _ = writeln!(
+            s,
+            "- Fig. 9: {} varied whole-hand trials of one virtual subject, {} calibrations, \
+             **{:.1} s** more; its seeds are described in its section.",
+            r.settings.trials,
+            r.settings.units(),
+            t.as_secs_f64()
         );
     }
     let _ = writeln!(
@@ -1491,6 +1588,9 @@ fn report(
                 .map(|c| ("table2", c)),
         );
     }
+    if let Some((r, _)) = extra.fig9 {
+        all_claims.extend(fig9::claims(r).into_iter().map(|c| ("fig9", c)));
+    }
     let mut sum = String::from("| # | experiment | claim | verdict |\n|---|---|---|---|\n");
     for (e, c) in &all_claims {
         let _ = writeln!(
@@ -1505,6 +1605,9 @@ fn report(
     let _ = write!(s, "{}", summary(results, variants, vresults));
     if let Some(t) = t2 {
         let _ = writeln!(s, "{}", table2_summary(t));
+    }
+    if let Some((r, _)) = extra.fig9 {
+        let _ = writeln!(s, "{}", fig9::summary(r));
     }
     let _ = writeln!(s);
 
@@ -1539,6 +1642,12 @@ fn report(
 
     if let Some(t) = t2 {
         let _ = write!(s, "{}", table2_section(t, &a.out));
+    }
+    if let Some((r, t)) = extra.fig9 {
+        let _ = write!(s, "{}", fig9::section(r, t, &a.out));
+    }
+    if let Some(real) = extra.real {
+        let _ = write!(s, "{real}");
     }
 
     let _ = writeln!(s, "## Sensitivity to the choices\n");
@@ -1922,6 +2031,12 @@ fn choice_prose(choice: &str) -> &'static str {
              axis direction, errors scale about as 1/scale."
         }
     }
+}
+
+/// Fig. 9 and the real-data section, for the report.
+struct Extra<'a> {
+    fig9: Option<(&'a Fig9Result, Duration)>,
+    real: Option<&'a str>,
 }
 
 /// Table 2's results for the report.

@@ -75,11 +75,11 @@ fn fig7_writes_its_csv_and_svg() {
 #[test]
 fn unknown_experiment_is_refused() {
     let run = Command::new(env!("CARGO_BIN_EXE_handkin"))
-        .args(["reproduce", "fig9", "--trials", "1"])
+        .args(["reproduce", "fig10", "--trials", "1"])
         .output()
         .expect("run handkin");
     assert!(!run.status.success());
-    assert!(String::from_utf8_lossy(&run.stderr).contains("fig9"));
+    assert!(String::from_utf8_lossy(&run.stderr).contains("fig10"));
 }
 
 #[test]
@@ -122,5 +122,56 @@ fn table2_writes_its_csv_and_svg() {
         stdout.contains("3.95") && stdout.contains("wrist"),
         "{stdout}"
     );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn fig9_writes_its_csv_and_svg_beside_the_paper() {
+    let out = temp_dir("reproduce-fig9");
+    let run = Command::new(env!("CARGO_BIN_EXE_handkin"))
+        .args([
+            "reproduce",
+            "fig9",
+            "--trials",
+            "2",
+            "--rate",
+            "20",
+            "--threads",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("run handkin");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "exit {:?}\nstdout:\n{stdout}\nstderr:\n{}",
+        run.status,
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("fig9.csv")).expect("fig9.csv");
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("method,joint,quantity,trials,spread,rms_error,bias")
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // 3 methods × (16 centres + 16 flexion axes + 6 abduction axes).
+    assert_eq!(rows.len(), 3 * 38, "{csv}");
+    for r in &rows {
+        assert_eq!(r.len(), 7, "{r:?}");
+        assert_eq!(r[3], "2", "{r:?}");
+        for v in &r[4..] {
+            let x: f64 = v.parse().unwrap_or_else(|_| panic!("{r:?}"));
+            assert!(x.is_finite() && x >= 0.0, "{r:?}");
+        }
+    }
+    let svg = std::fs::read_to_string(out.join("fig9.svg")).expect("fig9.svg");
+    assert!(svg.starts_with("<?xml") && svg.trim_end().ends_with("</svg>"));
+    // The printed table names the paper's Fig. 9 figures.
+    for v in ["3.06", "9.04", "0.34", "5.34", "3.64", "0.80"] {
+        assert!(stdout.contains(v), "{v} missing:\n{stdout}");
+    }
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -101,7 +101,8 @@ impl CalMethod {
         }
     }
 
-    fn center(self) -> CenterMethod {
+    /// The centre estimator this method uses.
+    pub fn center(self) -> CenterMethod {
         match self {
             Self::Esm => CenterMethod::Esm,
             Self::Cfs => CenterMethod::Cfs,
@@ -109,7 +110,8 @@ impl CalMethod {
         }
     }
 
-    fn axis(self) -> AxisMethod {
+    /// The axis estimator this method uses.
+    pub fn axis(self) -> AxisMethod {
         match self {
             Self::Esm => AxisMethod::Esm,
             Self::Cfs => AxisMethod::Cfs,

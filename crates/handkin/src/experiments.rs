@@ -10,7 +10,9 @@
 //!   in the direction [`Settings::axis_artifact`] (tangential by default).
 //!
 //! The whole-hand experiment of the paper's Table 2 (every joint calibrated
-//! from simulated trials of the virtual hand) is in [`table2`].
+//! from simulated trials of the virtual hand) is in [`table2`]; its
+//! reliability experiment (Fig. 9: the repeatability of every joint over
+//! trials of one subject, with the accuracy beside it) in [`fig9`].
 //!
 //! Centre conditions are fitted with cfs, bcls, esm and geometric; axis
 //! conditions with cfs, esm and geometric. Every method fits the same noisy
@@ -884,6 +886,8 @@ fn number(v: f64) -> String {
     let decimals = (5 - mag).max(0) as usize;
     format!("{v:.decimals$}")
 }
+
+pub mod fig9;
 
 pub mod table2 {
     //! The paper's whole-hand validation (Table 2, "Kinematic Chain" under

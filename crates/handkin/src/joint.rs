@@ -17,6 +17,9 @@ use crate::trial;
 pub struct FrameInfo {
     /// The labels that define it.
     pub markers: Vec<String>,
+    /// Their positions in the technical frame (the rigid reference shape,
+    /// the mean over the trial), in the order of `markers`, mm.
+    pub reference_shape: Vec<Point3<f64>>,
     /// The 0-based frame whose pose maps the estimate to the lab.
     pub reference_frame: usize,
     /// `lab_from_segment` at that frame.
@@ -88,6 +91,7 @@ fn prepare(
         .ok_or_else(|| Error::new(crate::error::ErrorKind::Request, "segment never defined"))?;
     let info = FrameInfo {
         markers: frame.to_vec(),
+        reference_shape: seg.reference.clone(),
         reference_frame: j,
         lab_from_segment,
         rigid_rms_mm: seg.rms_mm,

@@ -46,12 +46,21 @@
 //! centres span at most `n − 1` dimensions: with two trials the second and
 //! third principal SDs are zero, with three the third.
 //!
-//! # On the virtual hand
-//! [`simulated`] runs the measurement on `n` trials of the virtual hand
-//! ([`crate::virtual_hand`]) that differ only in the seed of their noise: the
-//! paper's Fig. 9 without a subject. Real trials differ in more (the motion,
-//! the markers' placement, the artefact), so these spreads are a floor
-//! rather than a prediction.
+//! # Trials, windows, simulations
+//! - [`calibrate_trials`] calibrates real trials in parallel (each failure
+//!   kept with its trial's name) for [`repeatability`].
+//! - [`windows`] measures one centre over contiguous time windows of one
+//!   trial, when there is only one: each window is fitted as
+//!   [`crate::joint::fit_center_in`] fits a whole trial, and the windows'
+//!   proximal frames are aligned by their templates exactly as trials' are.
+//!   Windows share the marker placement and the session, so their spread is
+//!   a floor for the spread between sessions.
+//! - [`simulated`] runs the measurement on `n` trials of the virtual hand
+//!   ([`crate::virtual_hand`]) that differ only in the seed of their noise.
+//!   Real trials differ in more (the motion, the markers' placement, the
+//!   artefact), so these spreads are a floor rather than a prediction. The
+//!   paper's Fig. 9 on the virtual hand, with trials whose motion and
+//!   artefact differ too, is [`crate::experiments::fig9`].
 //!
 //! # Repeatability is not accuracy
 //! A small spread says that the method gives the same answer from trial to
@@ -60,7 +69,10 @@
 //! bone the same way each time, a method's systematic error) is invisible
 //! here. The paper measures repeatability on real hands for this reason:
 //! accuracy would need the bones themselves (pins, radiographs), and is
-//! measured only on simulated data, where the truth is known.
+//! measured only on simulated data, where the truth is known. There,
+//! [`accuracy`] carries the true model into the common frame as it carries
+//! every trial, and gives each joint's RMS error and bias beside its spread;
+//! for the centre, `rms_error² = bias² + spread²`.
 
 use std::collections::BTreeMap;
 
@@ -71,9 +83,13 @@ use rayon::prelude::*;
 
 use crate::calibrate::{CalibrationOptions, calibrate};
 use crate::error::{Error, ErrorKind};
+use crate::joint::{JointCenter, fit_center_in};
 use crate::model::{JointId, ModelJson, SegmentJson};
 use crate::protocol::Protocol;
+use crate::trial;
 use crate::virtual_hand::{SimOptions, VirtualHand, simulate};
+use handkin_fit::{CenterOptions, MIN_FRAMES};
+use handkin_io::MarkerData;
 
 /// One trial's estimate of one joint, in the common frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -146,6 +162,55 @@ impl Repeatability {
     /// The joint with this id.
     pub fn joint(&self, id: &str) -> Option<&JointRepeatability> {
         self.joints.iter().find(|j| j.joint == id)
+    }
+}
+
+/// The spread of a cloud of centres (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CenterSpread {
+    /// How many centres.
+    pub n: usize,
+    /// Their mean, mm.
+    pub mean: [f64; 3],
+    /// SD along each principal direction, largest first, mm.
+    pub principal_sd_mm: [f64; 3],
+    /// The principal directions, unit, in the same order.
+    pub principal_dirs: [[f64; 3]; 3],
+    /// RMS distance from the mean, mm.
+    pub sd_mm: f64,
+}
+
+/// The spread of `centers` with the `1/n` normalisation of the module docs.
+/// NaN everywhere for an empty slice.
+pub fn center_spread(centers: &[Vector3<f64>]) -> CenterSpread {
+    let n = centers.len() as f64;
+    let mean = centers.iter().sum::<Vector3<f64>>() / n;
+    let mut cov = Matrix3::zeros();
+    for c in centers {
+        let d = c - mean;
+        cov += d * d.transpose();
+    }
+    cov /= n;
+    let eig = SymmetricEigen::new(cov);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let principal_sd_mm = order.map(|i| eig.eigenvalues[i].max(0.0).sqrt());
+    let principal_dirs = order.map(|i| {
+        let v = eig.eigenvectors.column(i);
+        [v[0], v[1], v[2]]
+    });
+    let sd_mm = (centers
+        .iter()
+        .map(|c| (c - mean).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    CenterSpread {
+        n: centers.len(),
+        mean: mean.into(),
+        principal_sd_mm,
+        principal_dirs,
+        sd_mm,
     }
 }
 
@@ -291,29 +356,8 @@ pub fn repeatability(models: &[(String, ModelJson)]) -> Result<Repeatability, Er
             ));
             continue;
         }
-        let n = est.len() as f64;
         let centers: Vec<Vector3<f64>> = est.iter().map(|e| Vector3::from(e.center)).collect();
-        let mean = centers.iter().sum::<Vector3<f64>>() / n;
-        let mut cov = Matrix3::zeros();
-        for c in &centers {
-            let d = c - mean;
-            cov += d * d.transpose();
-        }
-        cov /= n;
-        let eig = SymmetricEigen::new(cov);
-        let mut order = [0usize, 1, 2];
-        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
-        let sd = order.map(|i| eig.eigenvalues[i].max(0.0).sqrt());
-        let dirs = order.map(|i| {
-            let v = eig.eigenvectors.column(i);
-            [v[0], v[1], v[2]]
-        });
-        let rms = (centers
-            .iter()
-            .map(|c| (c - mean).norm_squared())
-            .sum::<f64>()
-            / n)
-            .sqrt();
+        let spread = center_spread(&centers);
         let flex: Vec<Vector3<f64>> = est.iter().map(|e| Vector3::from(e.flexion)).collect();
         let abd: Vec<Vector3<f64>> = est
             .iter()
@@ -334,10 +378,10 @@ pub fn repeatability(models: &[(String, ModelJson)]) -> Result<Repeatability, Er
             joint: id.clone(),
             parent: reference.joints[id].parent.clone(),
             n: est.len(),
-            mean_center: mean.into(),
-            center_principal_sd_mm: sd,
-            center_principal_dirs: dirs,
-            center_sd_mm: rms,
+            mean_center: spread.mean,
+            center_principal_sd_mm: spread.principal_sd_mm,
+            center_principal_dirs: spread.principal_dirs,
+            center_sd_mm: spread.sd_mm,
             flexion,
             abduction,
         });
@@ -384,6 +428,372 @@ pub fn simulated(
     repeatability(&models)
 }
 
+/// Calibrates every trial, in parallel, each with `opts`: the first step of
+/// [`repeatability`] on real files. The results keep the order of `trials`;
+/// a trial that cannot be calibrated gives its error, prefixed with its
+/// name, and does not stop the others.
+pub fn calibrate_trials(
+    trials: &[(String, &MarkerData)],
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+) -> Vec<(String, Result<ModelJson, Error>)> {
+    trials
+        .par_iter()
+        .map(|(name, data)| {
+            let r = calibrate(data, protocol, opts)
+                .map_err(|e| Error::new(e.kind(), format!("{name}: the calibration failed: {e}")));
+            (name.clone(), r)
+        })
+        .collect()
+}
+
+/// How far one joint's estimates are from the truth, in the common frame.
+///
+/// In simulation both the spread and the error are known. With the `1/n`
+/// normalisation of the module docs the centre's numbers obey
+/// `rms_error² = bias² + spread²` exactly: the spread is what repeatability
+/// sees, the bias (a systematic error shared by the trials) is what it cannot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointAccuracy {
+    /// The joint's id.
+    pub joint: String,
+    /// Trials compared with the truth.
+    pub n: usize,
+    /// RMS distance of the trials' centres from the true centre, mm.
+    pub center_rms_mm: f64,
+    /// Distance of the mean centre from the true centre, mm.
+    pub center_bias_mm: f64,
+    /// RMS angle of the trials' flexion axes from the true one, whatever the sign, degrees.
+    pub flexion_rms_deg: f64,
+    /// Angle of the mean flexion axis from the true one, degrees.
+    pub flexion_bias_deg: f64,
+    /// The same for the abduction axis (2-DoF joints).
+    pub abduction_rms_deg: Option<f64>,
+    /// The same for the abduction axis (2-DoF joints).
+    pub abduction_bias_deg: Option<f64>,
+}
+
+/// Angle between two lines (directions whatever their sign), degrees.
+fn line_angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    // atan2 keeps precision at small angles, where acos does not.
+    a.cross(b).norm().atan2(a.dot(b).abs()).to_degrees()
+}
+
+/// The accuracy of every joint of `rep` against `truth`, a model of the
+/// same hand with the true centres and axes (the virtual hand's
+/// [`crate::virtual_hand::SimTrial::truth`]). `reference` is the model
+/// whose technical frames are the common frame of `rep` (the first of the
+/// models given to [`repeatability`]). The truth is carried into that frame
+/// as every trial is: its parent template is fitted onto the reference's.
+///
+/// # Errors
+/// [`ErrorKind::Request`] when the truth lacks a joint of `rep`, or its parent
+/// template cannot be aligned onto the reference's.
+pub fn accuracy(
+    rep: &Repeatability,
+    reference: &ModelJson,
+    truth: &ModelJson,
+) -> Result<Vec<JointAccuracy>, Error> {
+    rep.joints
+        .iter()
+        .map(|j| {
+            let id = &j.joint;
+            let t = truth.joints.get(id).ok_or_else(|| {
+                Error::new(ErrorKind::Request, format!("the truth has no joint {id}"))
+            })?;
+            let iso = match (
+                truth.segments.get(&j.parent),
+                reference.segments.get(&j.parent),
+            ) {
+                (Some(a), Some(b)) => align(a, b),
+                _ => None,
+            }
+            .ok_or_else(|| {
+                Error::new(
+                    ErrorKind::Request,
+                    format!(
+                        "joint {id}: the truth's {} template cannot be aligned to the reference's",
+                        j.parent
+                    ),
+                )
+            })?;
+            let c = (iso * Point3::from(t.center_in_parent)).coords;
+            let f = iso.rotation * Vector3::from(t.axes_in_parent.flexion);
+            let a = t
+                .axes_in_parent
+                .abduction
+                .map(|a| iso.rotation * Vector3::from(a));
+            let est: Vec<&TrialEstimate> =
+                rep.estimates.iter().filter(|e| &e.joint == id).collect();
+            let n = est.len() as f64;
+            let rms = |v: &mut dyn Iterator<Item = f64>| (v.map(|x| x * x).sum::<f64>() / n).sqrt();
+            let abd: Vec<Vector3<f64>> = est
+                .iter()
+                .filter_map(|e| e.abduction.map(Vector3::from))
+                .collect();
+            let (abduction_rms_deg, abduction_bias_deg) = match (a, &j.abduction) {
+                (Some(a), Some(spread)) if !abd.is_empty() => (
+                    Some(
+                        (abd.iter()
+                            .map(|x| line_angle_deg(x, &a).powi(2))
+                            .sum::<f64>()
+                            / abd.len() as f64)
+                            .sqrt(),
+                    ),
+                    Some(line_angle_deg(&Vector3::from(spread.mean), &a)),
+                ),
+                _ => (None, None),
+            };
+            Ok(JointAccuracy {
+                joint: id.clone(),
+                n: est.len(),
+                center_rms_mm: rms(&mut est.iter().map(|e| (Vector3::from(e.center) - c).norm())),
+                center_bias_mm: (Vector3::from(j.mean_center) - c).norm(),
+                flexion_rms_deg: rms(&mut est
+                    .iter()
+                    .map(|e| line_angle_deg(&Vector3::from(e.flexion), &f))),
+                flexion_bias_deg: line_angle_deg(&Vector3::from(j.flexion.mean), &f),
+                abduction_rms_deg,
+                abduction_bias_deg,
+            })
+        })
+        .collect()
+}
+
+/// One time window's fit in [`windows`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowFit {
+    /// The window's index, 0-based.
+    pub window: usize,
+    /// Its first frame, 0-based index into the trial.
+    pub first: usize,
+    /// Its last frame (inclusive), 0-based index into the trial.
+    pub last: usize,
+    /// The centre in the common frame (the reference window's technical frame), mm.
+    pub center: [f64; 3],
+    /// The fit's residual RMS, mm.
+    pub rms_mm: f64,
+    /// The range of motion the fit saw, degrees.
+    pub rom_deg: f64,
+    /// Frames the fit used.
+    pub frames_used: usize,
+    /// The fit's warnings.
+    pub warnings: Vec<String>,
+}
+
+/// A window whose fit failed, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowFailure {
+    /// The window's index, 0-based.
+    pub window: usize,
+    /// Its first frame, 0-based.
+    pub first: usize,
+    /// Its last frame (inclusive), 0-based.
+    pub last: usize,
+    /// The error, naming the file, the frames and the markers.
+    pub error: String,
+}
+
+/// The repeatability of one centre over contiguous time windows of one trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowRepeatability {
+    /// The trial's name (its file).
+    pub source: String,
+    /// Frames in the trial.
+    pub n_frames: usize,
+    /// Windows asked for.
+    pub windows: usize,
+    /// The index of the window whose technical frame is the common frame
+    /// (the first that fitted).
+    pub reference: usize,
+    /// Every window that fitted, in time order.
+    pub fits: Vec<WindowFit>,
+    /// Every window that did not.
+    pub failures: Vec<WindowFailure>,
+    /// The spread of the fitted centres.
+    pub spread: CenterSpread,
+}
+
+/// The `k`-th of `n` contiguous windows over `frames` frames: `[first, last]`,
+/// sizes differing by at most one.
+fn window_range(frames: usize, n: usize, k: usize) -> (usize, usize) {
+    (k * frames / n, (k + 1) * frames / n - 1)
+}
+
+/// Frames `first..=last` of `data`, named after them.
+fn window_of(data: &MarkerData, first: usize, last: usize) -> MarkerData {
+    MarkerData {
+        source: format!(
+            "{} [frames {}–{}]",
+            data.source,
+            data.first_frame + first as i64,
+            data.first_frame + last as i64
+        ),
+        points: data
+            .points
+            .iter()
+            .map(|p| p[first..=last].to_vec())
+            .collect(),
+        labels: data.labels.clone(),
+        rate_hz: data.rate_hz,
+        first_frame: data.first_frame + first as i64,
+        declared_units: data.declared_units,
+        // The file's warnings are the caller's to report, once.
+        warnings: Vec::new(),
+        format: data.format,
+        software: data.software.clone(),
+    }
+}
+
+/// The repeatability of the centre about which `moving` rotate in the
+/// technical frame of `frame`, over `n_windows` contiguous time windows of one
+/// trial: a stand-in for [`repeatability`] over trials when only one trial
+/// is at hand.
+///
+/// The trial's frames are split into `n_windows` contiguous windows of equal
+/// length (to one frame). In each window the centre is fitted as
+/// [`crate::joint::fit_center_in`] fits it over a whole trial: the proximal
+/// segment's technical frame is built from that window alone, and the moving
+/// markers are fitted in it. Each window's frame is then mapped onto the
+/// reference window's (the first that fitted) by fitting its marker template
+/// onto the reference's, exactly as trials are aligned (see the module docs),
+/// and the spread is measured as for trials. A window whose fit is refused is
+/// reported in [`WindowRepeatability::failures`] and left out.
+///
+/// Windows of one trial share the marker placement, the session and the
+/// subject's way of moving, and each sees only part of the motion: their
+/// spread says how stable the fit is over the trial, not how it would
+/// repeat over sessions.
+///
+/// # Errors
+/// [`ErrorKind::Request`] for fewer than two windows, or windows shorter than
+/// [`handkin_fit::MIN_FRAMES`] frames; [`ErrorKind::UnknownMarker`] for labels
+/// not in the file, and [`ErrorKind::Request`] for a marker named twice or
+/// both moving and in the frame (checked on the whole trial first);
+/// [`ErrorKind::Fit`] when fewer than two windows fit, with the first
+/// window's error. Every message names the file.
+pub fn windows(
+    data: &MarkerData,
+    moving: &[String],
+    frame: &[String],
+    n_windows: usize,
+    opts: &CenterOptions,
+) -> Result<WindowRepeatability, Error> {
+    let n = data.n_frames();
+    if n_windows < 2 {
+        return Err(Error::new(
+            ErrorKind::Request,
+            format!(
+                "{}: repeatability over windows needs at least 2 windows, got {n_windows}",
+                data.source
+            ),
+        ));
+    }
+    if n / n_windows < MIN_FRAMES {
+        return Err(Error::new(
+            ErrorKind::Request,
+            format!(
+                "{}: {n_windows} windows of its {n} frames would hold {} frames each; \
+                 a window needs at least {MIN_FRAMES} (use at most {} windows)",
+                data.source,
+                n / n_windows,
+                n / MIN_FRAMES
+            ),
+        ));
+    }
+    // Label errors once, for the whole file, rather than once per window.
+    trial::select(data, moving)?;
+    trial::select(data, frame)?;
+    if let Some(dup) = moving.iter().find(|m| frame.contains(m)) {
+        return Err(Error::new(
+            ErrorKind::Request,
+            format!(
+                "{}: marker {dup:?} is both moving and in the frame",
+                data.source
+            ),
+        ));
+    }
+    let results: Vec<(usize, usize, Result<JointCenter, Error>)> = (0..n_windows)
+        .into_par_iter()
+        .map(|k| {
+            let (first, last) = window_range(n, n_windows, k);
+            let w = window_of(data, first, last);
+            (first, last, fit_center_in(&w, moving, Some(frame), opts))
+        })
+        .collect();
+    let mut fits: Vec<(usize, usize, usize, JointCenter)> = Vec::new();
+    let mut failures = Vec::new();
+    for (k, (first, last, r)) in results.into_iter().enumerate() {
+        match r {
+            Ok(c) => fits.push((k, first, last, c)),
+            Err(e) => failures.push(WindowFailure {
+                window: k,
+                first,
+                last,
+                error: e.to_string(),
+            }),
+        }
+    }
+    if fits.len() < 2 {
+        return Err(Error::new(
+            ErrorKind::Fit,
+            format!(
+                "{}: only {} of {n_windows} windows could be fitted; repeatability needs two{}",
+                data.source,
+                fits.len(),
+                failures
+                    .first()
+                    .map_or(String::new(), |f| format!(" (first failure: {})", f.error))
+            ),
+        ));
+    }
+    let reference_shape = |c: &JointCenter| -> Vec<Point3<f64>> {
+        c.frame
+            .as_ref()
+            .map_or_else(Vec::new, |f| f.reference_shape.clone())
+    };
+    let reference = reference_shape(&fits[0].3);
+    let mut out = Vec::new();
+    for (k, first, last, c) in fits {
+        let here: Vec<Option<Point3<f64>>> = reference.iter().map(|p| Some(*p)).collect();
+        // Window k's template carried onto the reference's (identity for the reference).
+        let t = fit_rigid(&reference_shape(&c), &here);
+        let (Some(t), Some(center)) = (t, c.center_in_segment) else {
+            failures.push(WindowFailure {
+                window: k,
+                first,
+                last,
+                error: format!(
+                    "{}: the frame's template cannot be aligned to the reference window's",
+                    data.source
+                ),
+            });
+            continue;
+        };
+        out.push(WindowFit {
+            window: k,
+            first,
+            last,
+            center: (t * center).coords.into(),
+            rms_mm: c.fit.rms_mm,
+            rom_deg: c.fit.rom_deg,
+            frames_used: c.fit.frames_used,
+            warnings: c.fit.warnings.clone(),
+        });
+    }
+    failures.sort_by_key(|f| f.window);
+    let centers: Vec<Vector3<f64>> = out.iter().map(|w| Vector3::from(w.center)).collect();
+    Ok(WindowRepeatability {
+        source: data.source.clone(),
+        n_frames: n,
+        windows: n_windows,
+        reference: out.first().map_or(0, |w| w.window),
+        spread: center_spread(&centers),
+        fits: out,
+        failures,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,5 +807,159 @@ mod tests {
         let s = axis_spread(&[a, -b]).unwrap();
         assert!((s.sd_deg - 1.0).abs() < 1e-9, "{}", s.sd_deg);
         assert_eq!(s.n, 2);
+    }
+
+    #[test]
+    fn center_spread_of_a_box_is_its_half_sides() {
+        // The eight corners of a 6 × 4 × 2 mm box about (1, 2, 3).
+        let mut c = Vec::new();
+        for x in [-3.0, 3.0] {
+            for y in [-2.0, 2.0] {
+                for z in [-1.0, 1.0] {
+                    c.push(Vector3::new(1.0 + x, 2.0 + y, 3.0 + z));
+                }
+            }
+        }
+        let s = center_spread(&c);
+        assert_eq!(s.n, 8);
+        for (a, b) in s.principal_sd_mm.iter().zip([3.0, 2.0, 1.0]) {
+            assert!((a - b).abs() < 1e-12, "{:?}", s.principal_sd_mm);
+        }
+        assert!((s.sd_mm - 14f64.sqrt()).abs() < 1e-12, "{}", s.sd_mm);
+        assert!((Vector3::from(s.mean) - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-12);
+        // The first principal direction is x, either way.
+        assert!((s.principal_dirs[0][0].abs() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn windows_cover_every_frame_once_in_order() {
+        for (frames, n) in [(499, 5), (20, 2), (101, 10), (1500, 7)] {
+            let mut next = 0;
+            for k in 0..n {
+                let (a, b) = window_range(frames, n, k);
+                assert_eq!(a, next, "{frames} frames, {n} windows, window {k}");
+                let len = b + 1 - a;
+                assert!(len == frames / n || len == frames / n + 1, "{len}");
+                next = b + 1;
+            }
+            assert_eq!(next, frames);
+        }
+    }
+
+    /// A pelvis-like frame of four markers moving in the lab, and three markers
+    /// of a second segment turning in it about `center` (given in the frame's
+    /// own coordinates), with no noise.
+    fn two_segments(frames: usize, center: Vector3<f64>) -> MarkerData {
+        use nalgebra::{Rotation3, UnitQuaternion};
+        let frame0 = [
+            Vector3::new(120.0, 0.0, 0.0),
+            Vector3::new(-120.0, 10.0, 0.0),
+            Vector3::new(-60.0, -150.0, 20.0),
+            Vector3::new(60.0, -150.0, -10.0),
+        ];
+        let moving0 = [
+            Vector3::new(0.0, 0.0, -300.0),
+            Vector3::new(40.0, 10.0, -250.0),
+            Vector3::new(-30.0, 60.0, -200.0),
+        ];
+        let mut points: Vec<Vec<Option<Point3<f64>>>> = vec![Vec::new(); 7];
+        for j in 0..frames {
+            let t = j as f64 / frames as f64 * std::f64::consts::TAU;
+            // The frame wanders in the lab ...
+            let lab = Isometry3::from_parts(
+                nalgebra::Translation3::new(500.0 + 30.0 * t.sin(), 200.0, 900.0),
+                UnitQuaternion::from_euler_angles(0.2 * t.cos(), 0.1, 0.3 * t.sin()),
+            );
+            // ... and the second segment turns about the centre in it, in two DoF.
+            let r = Rotation3::from_euler_angles(0.6 * (2.0 * t).sin(), 0.4 * (3.0 * t).cos(), 0.0);
+            for (i, p) in frame0.iter().enumerate() {
+                points[i].push(Some(lab * Point3::from(*p)));
+            }
+            for (i, p) in moving0.iter().enumerate() {
+                points[4 + i].push(Some(lab * Point3::from(center + r * p)));
+            }
+        }
+        MarkerData {
+            source: "two-segments.trc".into(),
+            labels: ["P1", "P2", "P3", "P4", "M1", "M2", "M3"]
+                .map(String::from)
+                .to_vec(),
+            rate_hz: 100.0,
+            first_frame: 1,
+            declared_units: handkin_io::Units::Millimetres,
+            points,
+            warnings: Vec::new(),
+            format: handkin_io::FileFormat::Trc,
+            software: None,
+        }
+    }
+
+    fn labels(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn exact_data_give_the_same_centre_in_every_window() {
+        let data = two_segments(400, Vector3::new(80.0, -90.0, -60.0));
+        let opts = CenterOptions::with_method(handkin_fit::CenterMethod::Geometric);
+        let r = windows(
+            &data,
+            &labels(&["M1", "M2", "M3"]),
+            &labels(&["P1", "P2", "P3", "P4"]),
+            4,
+            &opts,
+        )
+        .unwrap();
+        assert_eq!((r.fits.len(), r.failures.len()), (4, 0), "{:?}", r.failures);
+        assert_eq!((r.fits[0].first, r.fits[3].last), (0, 399));
+        // Round-off only: the same point in every window, in the common frame.
+        assert!(r.spread.sd_mm < 1e-6, "{} mm", r.spread.sd_mm);
+        assert_eq!(r.spread.n, 4);
+        // Without noise every window's frame is the whole trial's, so the centres
+        // are the one the whole trial gives.
+        let whole = fit_center_in(
+            &data,
+            &labels(&["M1", "M2", "M3"]),
+            Some(&labels(&["P1", "P2", "P3", "P4"])),
+            &opts,
+        )
+        .unwrap();
+        let c = whole.center_in_segment.unwrap();
+        assert!((Vector3::from(r.spread.mean) - c.coords).norm() < 1e-6);
+    }
+
+    #[test]
+    fn too_few_windows_or_frames_are_refused_naming_the_file() {
+        let data = two_segments(100, Vector3::new(80.0, -90.0, -60.0));
+        let (m, f) = (
+            labels(&["M1", "M2", "M3"]),
+            labels(&["P1", "P2", "P3", "P4"]),
+        );
+        let opts = CenterOptions::default();
+        for k in [0, 1] {
+            let e = windows(&data, &m, &f, k, &opts).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::Request);
+            let msg = e.to_string();
+            assert!(
+                msg.contains("two-segments.trc") && msg.contains("at least 2"),
+                "{msg}"
+            );
+        }
+        // 100 frames hold at most 10 windows of 10 frames.
+        assert!(windows(&data, &m, &f, 10, &opts).is_ok());
+        let e = windows(&data, &m, &f, 11, &opts).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("two-segments.trc") && msg.contains("at most 10 windows"),
+            "{msg}"
+        );
+        let e = windows(&data, &m, &f, 500, &opts).unwrap_err();
+        assert!(e.to_string().contains("two-segments.trc"), "{e}");
+        // A marker both moving and in the frame, and an unknown one.
+        let e = windows(&data, &labels(&["M1", "M2", "P1"]), &f, 2, &opts).unwrap_err();
+        assert!(e.to_string().contains("\"P1\" is both"), "{e}");
+        let e = windows(&data, &labels(&["M1", "M9"]), &f, 2, &opts).unwrap_err();
+        assert_eq!(e.kind(), ErrorKind::UnknownMarker);
+        assert!(e.to_string().contains("\"M9\""), "{e}");
     }
 }

@@ -149,6 +149,11 @@
 //! along (cos 30°, sin 30°, 0) and the dorsum faces up, rolled 15° about the
 //! fingers' direction.
 //!
+//! [`HandMotion::varied`] gives the same motion performed again: each
+//! excursion's peak and timing changed by a seeded, bounded amount, for
+//! trials that repeat one task (the paper's Fig. 9, see
+//! [`crate::experiments::fig9`]). Frame 0 stays the rest pose.
+//!
 //! # Noise
 //! As the paper's "Kinematic Chain" paragraph: on every marker, per
 //! coordinate and per sample, random noise of amplitude `noise_mm` drawn per
@@ -758,6 +763,81 @@ impl HandMotion {
             .sum()
     }
 
+    /// The same motion performed again, a little differently: a seeded
+    /// variation of every excursion's amplitude and timing, for trials that
+    /// are repetitions of one task rather than copies of one recording.
+    ///
+    /// - **Amplitude.** Each excursion's peak is multiplied by `1 + a·u`, with
+    ///   `a` = [`MotionVariation::amplitude`] and `u` uniform in [−1, 1],
+    ///   drawn per excursion.
+    /// - **Timing.** The times at which excursions start or end are knots of
+    ///   a monotone, piecewise-linear warp of the nominal timeline: 0 and the
+    ///   nominal duration stay fixed (frame 0 stays the rest pose, the truth's
+    ///   reference), and every other knot moves by `b·g·u`, with `b` =
+    ///   [`MotionVariation::timing`], `g` the shorter of its two intervals to
+    ///   the neighbouring knots and `u` uniform in [−1, 1]. Since `b < 0.5`, no
+    ///   two knots can cross: excursions keep their order, those that followed
+    ///   one another still do, and those that overlapped still overlap.
+    ///
+    /// The draws come from ChaCha8 seeded with `seed`: the knots in time
+    /// order, then the excursions in list order. The same seed gives the same
+    /// motion on every machine.
+    ///
+    /// # Errors
+    /// [`ErrorKind::Request`] when `amplitude` is not in [0, 1) or `timing`
+    /// not in [0, 0.5), or either is not finite.
+    pub fn varied(&self, variation: &MotionVariation, seed: u64) -> Result<HandMotion, Error> {
+        let (a, b) = (variation.amplitude, variation.timing);
+        if !((0.0..1.0).contains(&a) && (0.0..0.5).contains(&b)) {
+            return Err(request(format!(
+                "motion variation: the amplitude factor ({a}) must be in [0, 1) and the timing \
+                 factor ({b}) in [0, 0.5)"
+            )));
+        }
+        let end = self.nominal_duration_s;
+        let mut knots: Vec<f64> = self
+            .excursions
+            .iter()
+            .flat_map(|e| [e.start_s, e.end_s])
+            .filter(|t| *t > 0.0 && *t < end)
+            .collect();
+        knots.push(0.0);
+        knots.push(end);
+        knots.sort_by(f64::total_cmp);
+        knots.dedup();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut u = || 2.0 * rng.random::<f64>() - 1.0;
+        let mut moved = knots.clone();
+        for i in 1..knots.len().saturating_sub(1) {
+            let g = f64::min(knots[i] - knots[i - 1], knots[i + 1] - knots[i]);
+            moved[i] = knots[i] + b * g * u();
+        }
+        // Piecewise-linear through the knots; the identity outside [0, end].
+        let warp = |t: f64| -> f64 {
+            match knots.iter().position(|k| *k >= t) {
+                Some(0) | None => t,
+                Some(i) => {
+                    let f = (t - knots[i - 1]) / (knots[i] - knots[i - 1]);
+                    moved[i - 1] + f * (moved[i] - moved[i - 1])
+                }
+            }
+        };
+        let excursions = self
+            .excursions
+            .iter()
+            .map(|e| Excursion {
+                start_s: warp(e.start_s),
+                end_s: warp(e.end_s),
+                peak_deg: e.peak_deg * (1.0 + a * u()),
+                ..*e
+            })
+            .collect();
+        Ok(HandMotion {
+            nominal_duration_s: end,
+            excursions,
+        })
+    }
+
     /// The range the motion gives one degree of freedom, (min, max) degrees,
     /// including the rest angle 0. Exact when its excursions do not overlap,
     /// as in [`HandMotion::standard`].
@@ -768,6 +848,27 @@ impl HandMotion {
             .fold((0.0, 0.0), |(lo, hi), e| {
                 (f64::min(lo, e.peak_deg), f64::max(hi, e.peak_deg))
             })
+    }
+}
+
+/// How much [`HandMotion::varied`] changes a motion from one performance to the next.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionVariation {
+    /// Largest relative change of an excursion's peak: 0.15 lets a 90° flexion
+    /// reach anywhere from 76.5° to 103.5°.
+    pub amplitude: f64,
+    /// Largest shift of a start or end time, as a fraction of the shorter
+    /// interval to the neighbouring knots (below 0.5).
+    pub timing: f64,
+}
+
+impl MotionVariation {
+    /// No variation: the motion as written.
+    pub fn none() -> Self {
+        Self {
+            amplitude: 0.0,
+            timing: 0.0,
+        }
     }
 }
 

@@ -358,3 +358,90 @@ mod table2 {
         );
     }
 }
+
+/// Fig. 9 on three short trials: finite spreads and errors for every method
+/// at every joint the paper's Fig. 9 quotes, the paper's figures present, and
+/// the same numbers on one thread as on two.
+#[test]
+fn fig9_on_three_trials() {
+    use handkin::calibrate::CalMethod;
+    use handkin::experiments::fig9::{self, Fig9Settings, Quantity};
+    use handkin::model::JointId;
+
+    let settings = Fig9Settings {
+        trials: 3,
+        rate_hz: 20.0,
+        ..Fig9Settings::default()
+    };
+    let pool = |n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .expect("a thread pool")
+    };
+    let r = pool(2)
+        .install(|| fig9::run(&settings, &|| {}))
+        .expect("fig9 runs");
+    assert_eq!(r.failures(), 0, "{:?}", r.methods);
+    assert_eq!(r.methods.len(), 3);
+    // The paper's figures, as its text quotes them.
+    let values = fig9::paper_values();
+    assert_eq!(values.len(), 17);
+    let p = |m, j, q| fig9::paper_value(m, j, q);
+    assert_eq!(
+        p(CalMethod::Esm, JointId::Wrist, Quantity::Center),
+        Some(3.06)
+    );
+    assert_eq!(
+        p(CalMethod::Cfs, JointId::Wrist, Quantity::Center),
+        Some(9.04)
+    );
+    assert_eq!(
+        p(CalMethod::Cfs, JointId::Wrist, Quantity::Flexion),
+        Some(3.64)
+    );
+    assert_eq!(
+        p(
+            CalMethod::Esm,
+            JointId::Dip(handkin::model::Finger::Index),
+            Quantity::Flexion
+        ),
+        Some(0.80)
+    );
+    assert_eq!(
+        p(CalMethod::Geometric, JointId::Wrist, Quantity::Center),
+        None
+    );
+    for m in &r.methods {
+        assert_eq!(m.trials, vec![0, 1, 2]);
+        for &(_, j, q, _) in &values {
+            let x = m
+                .measures(j, q)
+                .unwrap_or_else(|| panic!("{} {j} {q:?} missing", m.method));
+            assert_eq!(x.n, 3);
+            for v in [x.spread, x.rms_error, x.bias] {
+                assert!(v.is_finite() && v >= 0.0, "{} {j} {q:?}: {x:?}", m.method);
+            }
+            assert!(
+                x.spread > 0.0,
+                "{} {j} {q:?}: trials that differ spread",
+                m.method
+            );
+        }
+    }
+    // The trials do differ in motion and artefact, within the stated bounds.
+    let (lo, hi) = r
+        .artifact_mm
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    assert!(lo >= 0.5 && hi <= 1.5 && hi > lo, "{:?}", r.artifact_mm);
+    assert!(r.index_mcp_peak_deg.windows(2).any(|w| w[0] != w[1]));
+    // CSV: one row per method, joint and quantity (16 centres, 16 flexion, 6 abduction axes).
+    let csv = r.csv();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some(fig9::CSV_HEADER));
+    assert_eq!(lines.count(), 3 * (16 + 16 + 6), "{csv}");
+    assert!(r.svg().trim_end().ends_with("</svg>"));
+    let one = pool(1).install(|| fig9::run(&settings, &|| {})).unwrap();
+    assert_eq!(one, r, "the thread count changed the numbers");
+}

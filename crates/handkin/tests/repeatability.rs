@@ -5,7 +5,7 @@ use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use handkin::io::MarkerData;
 use handkin::model::{ModelJson, Side};
 use handkin::protocol::Protocol;
-use handkin::repeatability::{Repeatability, repeatability};
+use handkin::repeatability::{Repeatability, accuracy, repeatability};
 use handkin::virtual_hand::{SimOptions, SimTrial, VirtualHand, simulate};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
@@ -226,4 +226,104 @@ fn simulated_trials_of_the_virtual_hand() {
     assert!(r.joints.iter().all(|j| j.n == 3 && j.center_sd_mm > 0.0));
     let c = r.estimates.iter().filter(|e| e.trial == 2).count();
     assert_eq!(c, 16);
+}
+
+/// The truth against itself, with every technical frame re-chosen in one
+/// copy: the alignment carries the truth into the common frame exactly, so
+/// every error is zero.
+#[test]
+fn the_truth_has_no_error_against_itself() {
+    let truth = trial(1.0, 1.0, 8).truth;
+    let mut moved = truth.clone();
+    let segs: Vec<String> = moved.segments.keys().cloned().collect();
+    for (i, s) in segs.iter().enumerate() {
+        let x = i as f64;
+        let iso = Isometry3::from_parts(
+            Translation3::new(4.0 * x, 7.0, -2.0 * x),
+            UnitQuaternion::from_euler_angles(0.2 * x, 0.4, -0.1 * x),
+        );
+        for p in moved.segments.get_mut(s).unwrap().markers.values_mut() {
+            *p = (iso * Point3::from(*p)).coords.into();
+        }
+        for j in moved.joints.values_mut().filter(|j| &j.parent == s) {
+            j.center_in_parent = (iso * Point3::from(j.center_in_parent)).coords.into();
+            let ax = &mut j.axes_in_parent;
+            ax.flexion = (iso.rotation * Vector3::from(ax.flexion)).into();
+            ax.abduction = ax
+                .abduction
+                .map(|a| (iso.rotation * Vector3::from(a)).into());
+        }
+    }
+    let models = vec![
+        ("moved".to_string(), moved),
+        ("truth".to_string(), truth.clone()),
+    ];
+    let r = repeatability(&models).unwrap();
+    let acc = accuracy(&r, &models[0].1, &truth).unwrap();
+    assert_eq!(acc.len(), 16);
+    for a in &acc {
+        assert_eq!(a.n, 2);
+        let worst = [
+            a.center_rms_mm,
+            a.center_bias_mm,
+            a.flexion_rms_deg,
+            a.flexion_bias_deg,
+            a.abduction_rms_deg.unwrap_or(0.0),
+            a.abduction_bias_deg.unwrap_or(0.0),
+        ]
+        .into_iter()
+        .fold(0.0, f64::max);
+        assert!(worst < 1e-6, "{a:?}");
+        assert_eq!(
+            a.abduction_rms_deg.is_some(),
+            r.joint(&a.joint).unwrap().abduction.is_some()
+        );
+    }
+}
+
+/// Accuracy beside repeatability on calibrated trials: the centre's RMS error
+/// splits into the bias and the spread, and no RMS error is below its spread.
+#[test]
+fn rms_error_is_bias_and_spread() {
+    let sims: Vec<SimTrial> = (0..3u64).map(|k| trial(1.0, 1.0, 40 + k)).collect();
+    let models: Vec<(String, ModelJson)> = sims
+        .iter()
+        .enumerate()
+        .map(|(k, s)| (format!("t{k}"), model(&s.markers, CalMethod::Geometric)))
+        .collect();
+    let r = repeatability(&models).unwrap();
+    let acc = accuracy(&r, &models[0].1, &sims[0].truth).unwrap();
+    assert_eq!(acc.len(), 16);
+    for a in &acc {
+        let j = r.joint(&a.joint).unwrap();
+        let split = (a.center_bias_mm.powi(2) + j.center_sd_mm.powi(2)).sqrt();
+        assert!(
+            (a.center_rms_mm - split).abs() < 1e-9 * (1.0 + split),
+            "{}: {} vs {split}",
+            a.joint,
+            a.center_rms_mm
+        );
+        // Angles: the unit mean minimises the squared chords 2 − 2 cos θ, not θ²,
+        // so the split holds to first order only; the RMS angle from the true
+        // axis is still not below the spread about the mean, to within 2% (the
+        // chord and the angle differ by θ²/24 relatively: under 1% up to 25°).
+        assert!(
+            a.flexion_rms_deg >= 0.98 * j.flexion.sd_deg,
+            "{}: {} vs {}",
+            a.joint,
+            a.flexion_rms_deg,
+            j.flexion.sd_deg
+        );
+        assert!(a.center_rms_mm > 0.0 && a.center_rms_mm.is_finite());
+    }
+    // A wrong truth is seen: the same trials against a truth moved 5 mm.
+    let mut off = sims[0].truth.clone();
+    for j in off.joints.values_mut() {
+        j.center_in_parent[0] += 5.0;
+    }
+    let acc_off = accuracy(&r, &models[0].1, &off).unwrap();
+    for (a, b) in acc.iter().zip(&acc_off) {
+        assert!((b.center_bias_mm - a.center_bias_mm).abs() <= 5.0 + 1e-9);
+        assert!(b.center_bias_mm > 5.0 - a.center_bias_mm - 1e-9, "{b:?}");
+    }
 }

@@ -9,7 +9,9 @@ use handkin::io::MarkerData;
 use handkin::model::{Finger, JointId, ModelJson, SegmentId, Side};
 use handkin::protocol::Protocol;
 use handkin::sim::NoiseModel;
-use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use handkin::virtual_hand::{
+    Dof, HandMotion, MotionVariation, SimOptions, SimTrial, VirtualHand, simulate,
+};
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 fn hand(side: Side) -> VirtualHand {
@@ -611,4 +613,74 @@ fn bad_requests_are_refused() {
         "0.16 s is the nominal 0.8 s: {}",
         wrist[8]
     );
+}
+
+#[test]
+fn a_varied_motion_keeps_its_order_its_rest_pose_and_its_bounds() {
+    let standard = HandMotion::standard();
+    let v = MotionVariation {
+        amplitude: 0.15,
+        timing: 0.25,
+    };
+    let a = standard.varied(&v, 7).unwrap();
+    let b = standard.varied(&v, 7).unwrap();
+    assert_eq!(a, b, "the same seed gives the same motion");
+    assert_ne!(a, standard.varied(&v, 8).unwrap());
+    assert_eq!(
+        standard.varied(&MotionVariation::none(), 7).unwrap(),
+        standard
+    );
+    assert_eq!(a.excursions.len(), standard.excursions.len());
+    let end = standard.nominal_duration_s;
+    let mut moved = 0;
+    for (x, s) in a.excursions.iter().zip(&standard.excursions) {
+        assert_eq!((x.joint, x.dof), (s.joint, s.dof));
+        let ratio = x.peak_deg / s.peak_deg;
+        assert!((0.85..=1.15).contains(&ratio), "{x:?} from {s:?}");
+        assert!(
+            0.0 < x.start_s && x.start_s < x.end_s && x.end_s <= end,
+            "{x:?}"
+        );
+        if s.end_s == end {
+            assert_eq!(x.end_s, end, "the end of the trial stays put");
+        }
+        moved += usize::from(x.start_s != s.start_s);
+    }
+    assert!(
+        moved > standard.excursions.len() / 2,
+        "{moved} starts moved"
+    );
+    // Order is kept: excursions of one DoF that followed each other still do
+    // (the ranges stay exact), and shared boundaries stay shared.
+    for (x, sx) in a.excursions.iter().zip(&standard.excursions) {
+        for (y, sy) in a.excursions.iter().zip(&standard.excursions) {
+            if sx.end_s <= sy.start_s {
+                assert!(x.end_s <= y.start_s, "{x:?} now overlaps {y:?}");
+            }
+            if sx.end_s == sy.start_s {
+                assert_eq!(x.end_s, y.start_s);
+            }
+        }
+    }
+    // Frame 0 is still the rest pose.
+    for j in JointId::all() {
+        assert_eq!(a.angle_deg(j, Dof::Flexion, 0.0), 0.0);
+        assert_eq!(a.angle_deg(j, Dof::Abduction, 0.0), 0.0);
+    }
+    for bad in [
+        MotionVariation {
+            amplitude: 1.0,
+            timing: 0.1,
+        },
+        MotionVariation {
+            amplitude: 0.1,
+            timing: 0.5,
+        },
+        MotionVariation {
+            amplitude: f64::NAN,
+            timing: 0.1,
+        },
+    ] {
+        assert!(standard.varied(&bad, 1).is_err(), "{bad:?}");
+    }
 }
