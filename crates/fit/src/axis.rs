@@ -351,7 +351,9 @@ fn circle_system(cloud: &Cloud, line: &Line) -> (f64, Vector4<f64>, Matrix4<f64>
             s1h += w1 * hj;
             s2h += w2 * hj;
             // In the plane normal to the axis, w's components are (w1, w2): ρ = |(w1, w2)|.
-            let rho = w1.hypot(w2);
+            // A plain square root: millimetre offsets cannot overflow, and libm's
+            // `hypot` took a fifth of a whole-hand geometric calibration.
+            let rho = (w1 * w1 + w2 * w2).sqrt();
             if rho > 1e-9 {
                 let k = -hj / rho;
                 let gr = Vector4::new(k * w1, k * w2, -w1 / rho, -w2 / rho);
