@@ -44,9 +44,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Describe a marker file: format, frames, rate, units, labels, gaps.
     Inspect(inspect::InspectArgs),
-    /// Reproduce the paper's validation: Fig. 7, Fig. 8, Table 1 (single joints) and Table 2 (the whole hand).
+    /// Reproduce the paper's validation: Fig. 7, Fig. 8, Table 1 (single joints), Table 2 (the whole hand) and Fig. 9 (repeatability).
     Reproduce(reproduce::ReproduceArgs),
-    /// Repeatability of every joint over several trials of one subject.
+    /// Repeatability of every joint over several trials of one subject (--windows: of one centre over one trial).
     Repeatability(repeatability_cmd::RepeatabilityArgs),
     /// Check the confidence regions: how often they hold the truth over simulated trials.
     Coverage(coverage_cmd::CoverageArgs),

@@ -359,7 +359,8 @@ fn circle_system(cloud: &Cloud, line: &Line) -> (f64, Vector4<f64>, Matrix4<f64>
             s1h += w1 * hj;
             s2h += w2 * hj;
             // In the plane normal to the axis, w's components are (w1, w2): ρ = |(w1, w2)|.
-            // Millimetre-sized: no overflow, so the plain root (hypot is several times slower).
+            // A plain square root: millimetre offsets cannot overflow, and libm's
+            // `hypot` took a fifth of a whole-hand geometric calibration.
             let rho = (w1 * w1 + w2 * w2).sqrt();
             if rho > 1e-9 {
                 let inv = 1.0 / rho;

@@ -108,7 +108,8 @@ impl CalMethod {
         }
     }
 
-    fn center(self) -> CenterMethod {
+    /// The centre estimator this method uses.
+    pub fn center(self) -> CenterMethod {
         match self {
             Self::Esm => CenterMethod::Esm,
             Self::Cfs => CenterMethod::Cfs,
@@ -116,7 +117,8 @@ impl CalMethod {
         }
     }
 
-    fn axis(self) -> AxisMethod {
+    /// The axis estimator this method uses.
+    pub fn axis(self) -> AxisMethod {
         match self {
             Self::Esm => AxisMethod::Esm,
             Self::Cfs => AxisMethod::Cfs,
@@ -577,13 +579,7 @@ impl Calib<'_> {
         let h = |p: &Point3<f64>| a.dot(&(p - x0));
         let rho = |p: &Point3<f64>| ((p - x0) - a.into_inner() * h(p)).norm();
         // The markers at their first sample, in a frame whose z is the axis.
-        let helper = if a.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let u = a.cross(&helper).normalize();
-        let v = a.cross(&u);
+        let (u, v) = crate::uncertainty::tangent_basis(&a);
         let layout_markers: Vec<Vector3<f64>> = t
             .samples()
             .iter()

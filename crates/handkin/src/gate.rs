@@ -292,47 +292,62 @@ fn advice(
 /// The gate's check of a centre (see the module docs). `joint` names the
 /// joint in the advice ("index MCP").
 pub fn check_center(joint: &str, layout: &CenterLayout, rom_deg: f64, target_mm: f64) -> RomCheck {
-    let expected = layout.expected_mm(rom_deg);
-    let (needed, warning) = if expected > target_mm {
-        let needed = range_needed(|r| layout.expected_mm(r), rom_deg, target_mm);
-        let w = advice(joint, "centre", rom_deg, expected, "mm", target_mm, needed);
-        (needed, Some(w))
-    } else {
-        (None, None)
-    };
     RomCheck {
-        quantity: "center".into(),
-        rom_deg,
         abduction_rom_deg: Some(layout.abduction_rom_deg),
-        noise_sd_mm: layout.noise_sd_mm,
-        frames: layout.frames,
-        expected_error: expected,
-        unit: "mm".into(),
-        target: target_mm,
-        rom_needed_deg: needed,
-        warning,
+        ..check(
+            joint,
+            "center",
+            |r| layout.expected_mm(r),
+            rom_deg,
+            (target_mm, "mm"),
+            (layout.noise_sd_mm, layout.frames),
+        )
     }
 }
 
 /// The gate's check of an axis direction (see the module docs).
 pub fn check_axis(joint: &str, layout: &AxisLayout, rom_deg: f64, target_deg: f64) -> RomCheck {
-    let expected = layout.expected_deg(rom_deg);
-    let (needed, warning) = if expected > target_deg {
-        let needed = range_needed(|r| layout.expected_deg(r), rom_deg, target_deg);
-        let w = advice(joint, "axis", rom_deg, expected, "deg", target_deg, needed);
+    check(
+        joint,
+        "flexion axis",
+        |r| layout.expected_deg(r),
+        rom_deg,
+        (target_deg, "deg"),
+        (layout.noise_sd_mm, layout.frames),
+    )
+}
+
+/// The check of one quantity whose expected error at range r is `expected(r)`.
+fn check(
+    joint: &str,
+    quantity: &str,
+    expected: impl Fn(f64) -> f64,
+    rom_deg: f64,
+    (target, unit): (f64, &str),
+    (noise_sd_mm, frames): (f64, usize),
+) -> RomCheck {
+    let now = expected(rom_deg);
+    let (needed, warning) = if now > target {
+        let needed = range_needed(&expected, rom_deg, target);
+        let word = if quantity == "center" {
+            "centre"
+        } else {
+            "axis"
+        };
+        let w = advice(joint, word, rom_deg, now, unit, target, needed);
         (needed, Some(w))
     } else {
         (None, None)
     };
     RomCheck {
-        quantity: "flexion axis".into(),
+        quantity: quantity.into(),
         rom_deg,
         abduction_rom_deg: None,
-        noise_sd_mm: layout.noise_sd_mm,
-        frames: layout.frames,
-        expected_error: expected,
-        unit: "deg".into(),
-        target: target_deg,
+        noise_sd_mm,
+        frames,
+        expected_error: now,
+        unit: unit.into(),
+        target,
         rom_needed_deg: needed,
         warning,
     }

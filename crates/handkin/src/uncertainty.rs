@@ -263,8 +263,8 @@ pub fn ellipsoid(replicates: &[Point3<f64>], bias: &Vector3<f64>) -> Option<Elli
     })
 }
 
-/// Two unit vectors normal to `a` and to each other.
-fn tangent_basis(a: &Unit<Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
+/// Two unit vectors normal to `a` and to each other (a right-handed `u, v, a`).
+pub fn tangent_basis(a: &Unit<Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
     let helper = if a.x.abs() < 0.9 {
         Vector3::x()
     } else {
