@@ -396,9 +396,17 @@ fn apply_step(line: &Line, step: &Vector4<f64>, g: &Vector3<f64>) -> Line {
     Line { point, dir }.through_nearest(g)
 }
 
+/// Relative distance still to go at which a fit stops (see [`geometric_line`]).
+const GO_TOL: f64 = 1e-7;
+
+/// The same for a refit from a given start (a bootstrap replicate): about
+/// 0.3 µm at a 30 mm scale, a thousandth of the smallest confidence region.
+const GO_TOL_REFIT: f64 = 1e-5;
+
 fn geometric_line(
     cloud: &Cloud,
     start: Line,
+    tolerance: f64,
     warnings: &mut Vec<String>,
 ) -> Result<(Line, usize), FitError> {
     let g = cloud.centroid();
@@ -433,11 +441,12 @@ fn geometric_line(
         if ft.is_finite() && ft <= f {
             // Gauss–Newton converges only linearly on a circle fit's large residuals
             // (noisy data): with steps shrinking by r each, the distance left is
-            // about size · r / (1 − r). Stop when that is below 10⁻⁷ of the scale
-            // (a few nanometres: a thousandth of any error noise allows).
+            // about size · r / (1 − r). Stop when that is below `tolerance` of the
+            // scale (10⁻⁷: a few nanometres, a thousandth of any error noise allows).
             let r = size / prev_size;
-            let stalled =
-                prev_size.is_finite() && r < 1.0 && size * r / (1.0 - r) < 1e-7 * (1.0 + scale);
+            let stalled = prev_size.is_finite()
+                && r < 1.0
+                && size * r / (1.0 - r) < tolerance * (1.0 + scale);
             prev_size = size;
             line = trial;
             f = ft;
@@ -512,10 +521,16 @@ pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitErro
                 }
                 .through_nearest(&g)
             });
-            let (mut l, mut it) = geometric_line(&cloud, given.unwrap_or(cfs), &mut warnings)?;
+            let tolerance = if given.is_some() {
+                GO_TOL_REFIT
+            } else {
+                GO_TOL
+            };
+            let (mut l, mut it) =
+                geometric_line(&cloud, given.unwrap_or(cfs), tolerance, &mut warnings)?;
             if given.is_none() && alg.eig[1] < NORMAL_AMBIGUITY * alg.eig[2] {
                 let alt = alternative_line(&alg).through_nearest(&g);
-                if let Ok((l2, it2)) = geometric_line(&cloud, alt, &mut Vec::new())
+                if let Ok((l2, it2)) = geometric_line(&cloud, alt, tolerance, &mut Vec::new())
                     && circle_system(&cloud, &l2).0 < circle_system(&cloud, &l).0
                 {
                     warnings.push(format!(
