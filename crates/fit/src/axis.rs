@@ -106,7 +106,7 @@ pub struct AxisOptions {
     /// the closed form, in the frame of the input; with it, the second start
     /// from the other plane normal is skipped. For refits near a known
     /// answer (the bootstrap's replicates), which are then not refused for
-    /// their noise-to-motion ratio or range of motion, only warned about.
+    /// their noise-to-motion ratio (the range limits still refuse).
     /// Ignored by cfs and esm.
     pub start: Option<(Point3<f64>, Unit<Vector3<f64>>)>,
 }
@@ -659,14 +659,10 @@ fn summarize(
         .map(|r| r.1)
         .fold(0.0, f64::max);
     let excursion = (excursion2 / cloud.markers.len() as f64).sqrt();
-    let warnings = match diag::judge(rms, excursion, rom_deg, diag::Fitted::Circles) {
-        Ok(w) => w,
-        // A refit from a known answer (a bootstrap replicate of data the first
-        // fit accepted) is not refused by the thresholds: leaving out the
-        // replicates that cross one would shrink the spread they measure.
-        Err(e) if refit => vec![format!("refit past a refusal: {}", e.message())],
-        Err(e) => return Err(e),
-    };
+    // A refit from a known answer (a bootstrap replicate of data the first fit
+    // accepted) is not refused for its noise-to-motion ratio: leaving out the
+    // replicates that cross it would shrink the spread they measure.
+    let warnings = diag::judge(rms, excursion, rom_deg, diag::Fitted::Circles, refit)?;
     Ok((
         AxisSummary {
             rms,

@@ -638,7 +638,7 @@ fn summarize(
         .map(|r| r.1)
         .fold(0.0, f64::max);
     let excursion = (excursion2 / cloud.markers.len() as f64).sqrt();
-    let warnings = diag::judge(rms, excursion, rom_deg, diag::Fitted::Sphere)?;
+    let warnings = diag::judge(rms, excursion, rom_deg, diag::Fitted::Sphere, false)?;
     Ok(Summary {
         rms,
         markers,

@@ -170,12 +170,15 @@ pub(crate) enum Fitted {
 
 /// Refuses a fit that the data do not support and words the warnings of one
 /// they support weakly, from the residual RMS, the markers' RMS excursion and
-/// the range of motion (all measured at the estimate).
+/// the range of motion (all measured at the estimate). With `refit` (a
+/// bootstrap replicate of data a first fit accepted), a noise-to-motion ratio
+/// above the refusal is only warned about; the range limits still refuse.
 pub(crate) fn judge(
     rms: f64,
     excursion: f64,
     rom_deg: f64,
     what: Fitted,
+    refit: bool,
 ) -> Result<Vec<String>, FitError> {
     let (surface, around, errors) = match what {
         Fitted::Sphere => ("sphere", "the fitted centre", "centre errors of several mm"),
@@ -186,7 +189,7 @@ pub(crate) fn judge(
         ),
     };
     let ratio = rms / excursion;
-    if ratio > NOISE_TO_MOTION_MAX {
+    if ratio > NOISE_TO_MOTION_MAX && !refit {
         return Err(FitError::new(
             FitErrorKind::NoMotion,
             format!(
