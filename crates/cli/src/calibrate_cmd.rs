@@ -14,7 +14,7 @@ use handkin_fit::DEFAULT_SEED;
 /// Arguments of `handkin calibrate`.
 #[derive(Debug, clap::Args)]
 pub struct CalibrateArgs {
-    /// The calibration trial (TRC), in which every joint moves.
+    /// The calibration trial (C3D, TRC, TSV or CSV), in which every joint moves.
     pub file: PathBuf,
     /// The marker protocol (TOML); default: the paper's 42 markers (`handkin protocol --print-default`).
     #[arg(long)]
@@ -25,7 +25,7 @@ pub struct CalibrateArgs {
     /// Override the protocol's side: right or left.
     #[arg(long)]
     pub side: Option<String>,
-    /// Base seed of the evolution strategies.
+    /// Base seed of the evolution strategies and of the bootstrap.
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
     /// Write the model here (JSON).

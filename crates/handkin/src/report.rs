@@ -191,13 +191,17 @@ fn header(out: &mut String, cal: &Calibration, meta: &ReportMeta) {
     let bootstrap = match &model.bootstrap {
         Some(b) => format!(
             "{} replicates asked, {} succeeded; blocks of {} frames; {:.0}% regions; \
-             replicates refit with {}; seed {}",
+             replicates refit with {}; seed {}; noise bias from {} of {} noise-injection \
+             replicates (σ {:.3} mm)",
             b.replicates,
             b.succeeded,
             b.block_frames,
             b.level * 100.0,
             b.refit_method,
-            b.seed
+            b.seed,
+            b.noise_succeeded,
+            b.noise_replicates,
+            b.noise_sd_mm
         ),
         None if meta.bootstrap > 0 => format!(
             "{} replicates asked, but the model carries no bootstrap: no confidence regions",
