@@ -1453,6 +1453,49 @@ fn noise_bias(
     (bias, (count, ok.len(), sigma))
 }
 
+/// A segment whose markers move relative to each other by this much more
+/// than the trial's typical noise (the ratio of σ's) is warned about.
+pub const DEFORMATION_RATIO_WARN: f64 = 1.3;
+
+/// Warnings for segments whose markers do not move as one rigid body: σ about
+/// their template well above the median over the segments (see
+/// [`DEFORMATION_RATIO_WARN`]). Skin artefact that moves with the motion biases
+/// every joint fitted in such a segment's frame, and neither resampling nor
+/// noise injection can see it, so the confidence regions do not include it.
+fn deformation_warnings(frames: &BTreeMap<SegmentId, SegmentFrames>) -> Vec<String> {
+    let sds: Vec<(SegmentId, f64)> = frames
+        .iter()
+        .map(|(s, sf)| (*s, segment_noise_sd(sf)))
+        .filter(|(_, sd)| sd.is_finite())
+        .collect();
+    let mut sorted: Vec<f64> = sds.iter().map(|(_, sd)| *sd).collect();
+    sorted.sort_by(f64::total_cmp);
+    let Some(&median) = sorted.get(sorted.len() / 2) else {
+        return Vec::new();
+    };
+    if median <= 0.0 {
+        return Vec::new();
+    }
+    sds.iter()
+        .filter(|(_, sd)| *sd > DEFORMATION_RATIO_WARN * median)
+        .map(|(seg, sd)| {
+            let joints: Vec<String> = JointId::all()
+                .into_iter()
+                .filter(|j| j.parent() == *seg)
+                .map(joint_name)
+                .collect();
+            format!(
+                "segment {seg}: its markers move relative to one another by σ {sd:.2} mm, {:.1} times the \
+                 {median:.2} mm of the trial's other segments (skin artefact, or a loose marker). The joints \
+                 fitted in its frame ({}) may carry a bias of that order, which their confidence regions do \
+                 not include",
+                sd / median,
+                joints.join(", ")
+            )
+        })
+        .collect()
+}
+
 /// σ per coordinate of a segment's markers about its template: the template
 /// fit's RMS distance r over m markers leaves 3m − 6 degrees of freedom, so
 /// σ² = r² · m / (3m − 6).
@@ -1529,6 +1572,7 @@ pub fn calibrate_full(
         record: Default::default(),
     };
     c.track()?;
+    c.warnings.extend(deformation_warnings(&c.frames));
     let Solution {
         mut solved,
         warnings: solve_warnings,

@@ -197,3 +197,44 @@ fn without_noise_or_artefact_the_regions_cover_the_truth() {
     assert_eq!(all.trials, 4 * (16 + 16 + 6));
     assert!(all.rate() >= 0.8, "{}", c.markdown());
 }
+
+#[test]
+fn a_segment_whose_markers_deform_is_named_with_the_joints_it_carries() {
+    let mut sim = trial(1.0, 0.0, 16, HandMotion::standard());
+    let clean = calibrate(&sim.markers, &protocol(), &opts(0)).unwrap();
+    assert!(
+        !clean.warnings.iter().any(|w| w.starts_with("segment ")),
+        "{:?}",
+        clean.warnings
+    );
+    // Extra independent jitter (±1.5 mm uniform) on the index proximal phalanx's markers.
+    let labels = protocol().labels(handkin::model::SegmentId::Pp(handkin::model::Finger::Index));
+    let mut state = 0x2545_f491_4f6c_dd1d_u64;
+    let mut jitter = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        3.0 * ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
+    };
+    for l in &labels {
+        let i = sim.markers.marker_index(l).unwrap();
+        for p in sim.markers.points[i].iter_mut().flatten() {
+            *p += Vector3::new(jitter(), jitter(), jitter());
+        }
+    }
+    let model = calibrate(&sim.markers, &protocol(), &opts(0)).unwrap();
+    let w = model
+        .warnings
+        .iter()
+        .find(|w| w.starts_with("segment index_pp:"))
+        .unwrap_or_else(|| panic!("{:?}", model.warnings));
+    assert!(w.contains("(index PIP)"), "{w}");
+    assert!(
+        !model
+            .warnings
+            .iter()
+            .any(|w| w.starts_with("segment middle_pp")),
+        "{:?}",
+        model.warnings
+    );
+}
