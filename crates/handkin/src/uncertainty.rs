@@ -41,12 +41,15 @@
 //! # The regions
 //! From the `R` replicate estimates, the sample covariance `S` (about their
 //! mean, with `R − 1`) gives a normal-theory region about the calibration's
-//! own estimate:
-//! - centre: `(x − ĉ)ᵀ S⁻¹ (x − ĉ) ≤ χ²₃(0.95) = 7.815`, an ellipsoid whose
-//!   semi-axes are `sqrt(7.815 λ_k)` along the eigenvectors of `S`;
+//! own estimate, of squared radius `k²` = [`prediction_radius2`]: Hotelling's
+//! prediction radius for a covariance estimated from `R` replicates, which
+//! tends to χ²(0.95) as `R` grows (χ²₃ = 7.815, χ²₂ = 5.991) and is larger
+//! for few (p = 3: 8.93 at R = 50, 15.3 at R = 12):
+//! - centre: `(x − ĉ)ᵀ S⁻¹ (x − ĉ) ≤ k²`, an ellipsoid whose semi-axes are
+//!   `sqrt(k² λ_k)` along the eigenvectors of `S`;
 //! - axis: each replicate axis is turned to the estimate's side and written
 //!   as two small angles in the plane normal to the estimate; their 2×2
-//!   covariance gives `wᵀ S⁻¹ w ≤ χ²₂(0.95) = 5.991`, an elliptical cone. Its
+//!   covariance gives `wᵀ S⁻¹ w ≤ k²` (two dimensions), an elliptical cone. Its
 //!   larger semi-axis is the cone's half-angle. A semi-axis is at most 90°:
 //!   a cone that wide says that the data do not determine the axis.
 //!
@@ -79,6 +82,104 @@ pub const CHI2_3_95: f64 = 7.814_727_903_251_178;
 /// χ²₂ at 0.95 (= −2 ln 0.05): the squared Mahalanobis radius of a 95% ellipse in 2D.
 pub const CHI2_2_95: f64 = 5.991_464_547_107_979;
 
+/// The squared Mahalanobis radius of a 95% prediction region in `p`
+/// dimensions from a covariance estimated on `r` replicates (Hotelling):
+/// `p (r² − 1) / (r (r − p)) · F(p, r − p; 0.95)`. It tends to χ²_p(0.95) as
+/// `r` grows and is much larger for few replicates (p = 3: 15.3 at r = 12,
+/// 8.93 at r = 50), so that a region drawn from few replicates is not too
+/// small for their own scatter. Infinite when `r ≤ p`.
+pub fn prediction_radius2(p: usize, r: usize) -> f64 {
+    if r <= p {
+        return f64::INFINITY;
+    }
+    let (pf, rf) = (p as f64, r as f64);
+    pf * (rf * rf - 1.0) / (rf * (rf - pf)) * f_quantile(pf, rf - pf, LEVEL)
+}
+
+/// ln Γ(x) for x a positive multiple of ½, exactly by the recurrence from
+/// Γ(1) = 1 and Γ(½) = √π (the F distribution's halves need no more).
+fn ln_gamma_half(x: f64) -> f64 {
+    let (mut v, mut acc) = if (x.fract() - 0.5).abs() < 1e-9 {
+        (0.5, 0.5 * std::f64::consts::PI.ln())
+    } else {
+        (1.0, 0.0)
+    };
+    while v < x - 1e-9 {
+        acc += v.ln();
+        v += 1.0;
+    }
+    acc
+}
+
+/// The regularised incomplete beta function I_x(a, b), for a and b
+/// multiples of ½, by its continued fraction (modified Lentz).
+fn incomplete_beta(x: f64, a: f64, b: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    if x >= 1.0 {
+        return 1.0;
+    }
+    if x > (a + 1.0) / (a + b + 2.0) {
+        return 1.0 - incomplete_beta(1.0 - x, b, a);
+    }
+    let ln_front = a * x.ln() + b * (1.0 - x).ln() - ln_gamma_half(a) - ln_gamma_half(b)
+        + ln_gamma_half(a + b);
+    const TINY: f64 = 1e-300;
+    let (mut c, mut d) = (1.0, 1.0 - (a + b) * x / (a + 1.0));
+    if d.abs() < TINY {
+        d = TINY;
+    }
+    d = 1.0 / d;
+    let mut f = d;
+    for m in 1..500 {
+        let m = m as f64;
+        // The even step, then the odd one.
+        for num in [
+            m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0)),
+        ] {
+            d = 1.0 + num * d;
+            if d.abs() < TINY {
+                d = TINY;
+            }
+            c = 1.0 + num / c;
+            if c.abs() < TINY {
+                c = TINY;
+            }
+            d = 1.0 / d;
+            f *= c * d;
+        }
+        if (c * d - 1.0).abs() < 1e-15 {
+            break;
+        }
+    }
+    ln_front.exp() * f / a
+}
+
+/// The quantile q of the F distribution with (d1, d2) degrees of freedom
+/// (multiples of ½ each), by bisection on its distribution function.
+fn f_quantile(d1: f64, d2: f64, q: f64) -> f64 {
+    let cdf = |f: f64| incomplete_beta(d1 * f / (d1 * f + d2), d1 / 2.0, d2 / 2.0);
+    let mut hi = 1.0;
+    while cdf(hi) < q && hi < 1e12 {
+        hi *= 2.0;
+    }
+    let mut lo = 0.0;
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if cdf(mid) < q {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-12 * hi {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 /// A floor under every centre region's standard deviation, mm: round-off,
 /// so that noise-free data give a region that holds its exact answer.
 pub const CENTER_FLOOR_MM: f64 = 1e-6;
@@ -96,6 +197,9 @@ pub struct Ellipsoid {
     pub semi_axes_mm: [f64; 3],
     /// The unit direction of each semi-axis, in the same order.
     pub directions: [[f64; 3]; 3],
+    /// The squared Mahalanobis radius of the region ([`prediction_radius2`]
+    /// for 3 dimensions and the replicates it was drawn from).
+    pub radius2: f64,
     /// The covariance the region is drawn from, mm²: the block bootstrap's
     /// covariance plus the outer product of the noise bias (see the module docs).
     pub covariance_mm2: [[f64; 3]; 3],
@@ -250,7 +354,8 @@ pub fn ellipsoid(replicates: &[Point3<f64>], bias: &Vector3<f64>) -> Option<Elli
     let e = SymmetricEigen::new(cov);
     let mut idx = [0usize, 1, 2];
     idx.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
-    let semi = idx.map(|k| (CHI2_3_95 * e.eigenvalues[k].max(0.0)).sqrt());
+    let radius2 = prediction_radius2(3, replicates.len());
+    let semi = idx.map(|k| (radius2 * e.eigenvalues[k].max(0.0)).sqrt());
     let dirs = idx.map(|k| {
         let v = e.eigenvectors.column(k);
         [v[0], v[1], v[2]]
@@ -258,6 +363,7 @@ pub fn ellipsoid(replicates: &[Point3<f64>], bias: &Vector3<f64>) -> Option<Elli
     Some(Ellipsoid {
         semi_axes_mm: semi,
         directions: dirs,
+        radius2,
         covariance_mm2: [0, 1, 2].map(|r| [0, 1, 2].map(|c| cov[(r, c)])),
         noise_bias_mm: [bias.x, bias.y, bias.z],
     })
@@ -314,6 +420,7 @@ pub fn cone(
 ) -> Option<Cone> {
     let (u, v) = tangent_basis(estimate);
     let b = Vector2::new(bias.dot(&u), bias.dot(&v));
+    let radius2 = prediction_radius2(2, replicates.len());
     let cov = cone_covariance(estimate, replicates)?
         + b * b.transpose()
         + Matrix2::identity() * AXIS_FLOOR_RAD.powi(2);
@@ -331,7 +438,7 @@ pub fn cone(
     // No line is more than 90° from another: a wider cone says only that the
     // data do not determine the axis, and is reported as 90°.
     let semi = |k: usize| {
-        (CHI2_2_95 * e.eigenvalues[k].max(0.0))
+        (radius2 * e.eigenvalues[k].max(0.0))
             .sqrt()
             .to_degrees()
             .min(90.0)
@@ -346,7 +453,7 @@ pub fn cone(
 
 impl Ellipsoid {
     /// The squared Mahalanobis distance of `p` from `center` under this
-    /// ellipsoid's covariance; inside the 95% region when ≤ [`CHI2_3_95`].
+    /// ellipsoid's covariance; inside the 95% region when ≤ its `radius2`.
     /// Infinite when the covariance is singular.
     pub fn mahalanobis2(&self, center: &Point3<f64>, p: &Point3<f64>) -> f64 {
         let cov = Matrix3::from_fn(|r, c| self.covariance_mm2[r][c]);
@@ -359,7 +466,7 @@ impl Ellipsoid {
 
     /// Whether `p` lies in the 95% region about `center`.
     pub fn contains(&self, center: &Point3<f64>, p: &Point3<f64>) -> bool {
-        self.mahalanobis2(center, p) <= CHI2_3_95
+        self.mahalanobis2(center, p) <= self.radius2
     }
 }
 
@@ -399,6 +506,27 @@ mod tests {
         let u: f64 = rng.random::<f64>().max(1e-300);
         let v: f64 = rng.random();
         (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    }
+
+    #[test]
+    fn f_quantiles_and_prediction_radii_match_their_tables() {
+        // F(2, ν) has a closed form: (ν/2)(0.05^(−2/ν) − 1).
+        for nu in [3.0, 10.0, 47.0] {
+            let exact = nu / 2.0 * (0.05f64.powf(-2.0 / nu) - 1.0);
+            assert!(
+                (f_quantile(2.0, nu, 0.95) - exact).abs() < 1e-9 * exact,
+                "{nu}"
+            );
+        }
+        // Printed tables: F(3, 10) = 3.708, F(3, 9) = 3.863, F(1, 10) = t²(10) = 4.965.
+        assert!((f_quantile(3.0, 10.0, 0.95) - 3.708).abs() < 1e-3);
+        assert!((f_quantile(3.0, 9.0, 0.95) - 3.863).abs() < 1e-3);
+        assert!((f_quantile(1.0, 10.0, 0.95) - 4.965).abs() < 1e-3);
+        // Many replicates: the χ² radii.
+        assert!((prediction_radius2(3, 1_000_000) - CHI2_3_95).abs() < 1e-3);
+        assert!((prediction_radius2(2, 1_000_000) - CHI2_2_95).abs() < 1e-3);
+        assert!(prediction_radius2(3, 12) > 15.0 && prediction_radius2(3, 12) < 15.5);
+        assert_eq!(prediction_radius2(3, 3), f64::INFINITY);
     }
 
     #[test]
