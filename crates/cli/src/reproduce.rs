@@ -2058,6 +2058,33 @@ const COVERAGE_FILES: [(&str, &str); 2] = [
     ),
 ];
 
+/// From a coverage table: the overall rate, and every joint's region held in
+/// fewer than 90% of trials ("index_mcp centre 86%").
+fn coverage_reading(text: &str) -> (Option<String>, Vec<String>) {
+    let mut overall = None;
+    let mut below = Vec::new();
+    for line in text.lines().filter(|l| l.starts_with("| ")) {
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        let rate = |c: &str| c.split('%').next().and_then(|v| v.parse::<u32>().ok());
+        if cells[0].contains("all regions") {
+            overall = cells
+                .get(1)
+                .and_then(|c| c.split(' ').next())
+                .map(str::to_string);
+            continue;
+        }
+        for (name, cell) in ["centre", "flexion", "abduction"]
+            .iter()
+            .zip(cells.iter().skip(1))
+        {
+            if let Some(r) = rate(cell).filter(|r| *r < 90) {
+                below.push(format!("{} {name} {r}%", cells[0]));
+            }
+        }
+    }
+    (overall, below)
+}
+
 /// The report's section on the confidence regions: the coverage tables that
 /// `handkin coverage` wrote into `dir` (100 trials take minutes, so they are
 /// not rerun here), or a note saying how to make them.
@@ -2074,6 +2101,17 @@ fn coverage_section(dir: &std::path::Path) -> String {
     for (file, command) in COVERAGE_FILES {
         match std::fs::read_to_string(dir.join(file)) {
             Ok(text) => {
+                let (overall, below) = coverage_reading(&text);
+                let _ = writeln!(
+                    s,
+                    "**`{file}`**: {} of all regions hold the truth; below 90%: {}.\n",
+                    overall.as_deref().unwrap_or("(no overall row)"),
+                    if below.is_empty() {
+                        "none".to_string()
+                    } else {
+                        below.join(", ")
+                    }
+                );
                 let _ = writeln!(
                     s,
                     "### `{file}`\n\nMade by `{command}`.\n\n{}\n",
@@ -2636,4 +2674,34 @@ fn table2_summary(t: &Table2Report) -> String {
         v("T2d"),
         r.failures()
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_coverage_reading_names_the_overall_rate_and_every_region_below_90() {
+        let text = "Coverage …\n\n| joint | centre in ellipsoid | flexion in cone | abduction in cone | x |\n\
+                    |---|---|---|---|---|\n\
+                    | wrist | 98% (98/100) | 89% (89/100) | 95% (95/100) | 0.5 |\n\
+                    | index_pip | 77% (77/100) | 96% (96/100) | — | 1.2 |\n\
+                    | **all regions** | 93% (280/300) | | | |\n";
+        let (overall, below) = coverage_reading(text);
+        assert_eq!(overall.as_deref(), Some("93%"));
+        assert_eq!(below, ["wrist flexion 89%", "index_pip centre 77%"]);
+    }
+
+    #[test]
+    fn a_missing_coverage_file_is_said_with_the_command_that_makes_it() {
+        let dir =
+            std::env::temp_dir().join(format!("handkin-coverage-none-{}", std::process::id()));
+        let s = coverage_section(&dir);
+        for (file, command) in COVERAGE_FILES {
+            assert!(
+                s.contains(&format!("### `{file}`\n\nNot present: run `{command}`.")),
+                "{s}"
+            );
+        }
+    }
 }
