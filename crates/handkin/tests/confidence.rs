@@ -238,3 +238,59 @@ fn a_segment_whose_markers_deform_is_named_with_the_joints_it_carries() {
         model.warnings
     );
 }
+
+#[test]
+fn a_left_hand_with_gaps_gets_regions_that_hold_its_truth_when_noise_free() {
+    // Noise-free left hand, with 5% of every marker's samples missing (never
+    // frame 0, the reference pose): the bootstrap must cope with the gaps and
+    // the mirrored signs, and its regions must hold the exact answer.
+    let opts_sim = SimOptions {
+        noise_mm: 0.0,
+        artifact_mm: 0.0,
+        rate_hz: 20.0,
+        seed: 17,
+        ..SimOptions::default()
+    };
+    let protocol = Protocol::paper42(Side::Left);
+    let mut sim = simulate(
+        &VirtualHand::adult_male_right().mirrored(),
+        &opts_sim,
+        &protocol,
+    )
+    .unwrap();
+    for (m, traj) in sim.markers.points.iter_mut().enumerate() {
+        for (f, p) in traj.iter_mut().enumerate().skip(1) {
+            if (f * 7 + m * 13) % 20 == 0 {
+                *p = None;
+            }
+        }
+    }
+    let cal = calibrate_full(&sim.markers, &protocol, &opts(20)).unwrap();
+    let info = cal.model.bootstrap.as_ref().unwrap();
+    // A replicate can lose the thumb IP's short arc (its refit parallel to the
+    // thumb MCP axis then has too little range): counted and warned, never silent.
+    assert!(info.succeeded >= 10, "{:?}", cal.model.warnings);
+    assert_eq!(
+        info.succeeded < 20,
+        cal.model
+            .warnings
+            .iter()
+            .any(|w| w.contains("replicates failed and were left out")),
+        "{:?}",
+        cal.model.warnings
+    );
+    for j in JointId::all() {
+        let (est, truth) = (&cal.model.joints[&j.id()], &sim.truth.joints[&j.id()]);
+        let c = est.confidence.as_ref().unwrap();
+        let e = c.center.as_ref().unwrap();
+        assert!(e.contains(&p(est.center), &p(truth.center)), "{j}: {e:?}");
+        if let (Some(cone), Some(a), Some(t)) =
+            (&c.abduction, est.axes.abduction, truth.axes.abduction)
+        {
+            assert!(
+                cone.contains(&Unit::new_normalize(v(a)), &v(t)),
+                "{j} abduction"
+            );
+        }
+    }
+}
