@@ -39,6 +39,10 @@ pub struct CenterArgs {
     /// The estimator: cfs, bcls, esm or geometric.
     #[arg(long, default_value = "esm")]
     pub method: CenterMethod,
+    /// Replicates of the block bootstrap behind a 95% confidence ellipsoid
+    /// for the centre (in the frame it was fitted in); 0, the default, for none.
+    #[arg(long, default_value_t = 0)]
+    pub bootstrap: usize,
 }
 
 /// Arguments of `handkin axis`.
@@ -138,13 +142,42 @@ pub fn center(args: &CenterArgs) -> anyhow::Result<()> {
     };
     let r: JointCenter = fit_center_in(&data, &a.markers, a.frame_markers.as_deref(), &opts)
         .with_context(|| format!("handkin center {}", a.file.display()))?;
-    let warnings = all_warnings(&data, &r.fit.warnings);
+    let mut warnings = all_warnings(&data, &r.fit.warnings);
+    let region = if args.bootstrap > 0 {
+        let region = handkin::joint::center_region(
+            &data,
+            &a.markers,
+            a.frame_markers.as_deref(),
+            &opts,
+            &r.fit,
+            args.bootstrap,
+            a.seed,
+        )?;
+        if region.is_none() {
+            warnings.push(format!(
+                "bootstrap: fewer than {} of {} replicates succeeded: no confidence region",
+                handkin::uncertainty::MIN_REPLICATES,
+                args.bootstrap
+            ));
+        }
+        region
+    } else {
+        None
+    };
     if a.json {
         let v = json!({
             "file": data.source,
             "units": data.declared_units.to_string(),
             "method": r.fit.method.name(),
             "center": xyz(&r.center_lab),
+            "confidence": region.as_ref().map(|g| json!({
+                "frame": if r.frame.is_some() { "technical frame" } else { "file" },
+                "ellipsoid": g.ellipsoid,
+                "replicates": g.replicates,
+                "succeeded": g.succeeded,
+                "block_frames": g.block_frames,
+                "noise_sd_mm": g.noise_sd_mm,
+            })),
             "center_in_frame": r.center_in_segment.as_ref().map(xyz),
             "frame": frame_json(&r.frame, &data),
             "rms_mm": r.fit.rms_mm,
@@ -195,6 +228,24 @@ pub fn center(args: &CenterArgs) -> anyhow::Result<()> {
     );
     if let Some(sd) = r.fit.noise_sd_mm {
         println!("  noise estimate (bcls): {sd:.3} mm per coordinate");
+    }
+    if let Some(g) = &region {
+        let s = g.ellipsoid.semi_axes_mm;
+        println!(
+            "  95% region: ellipsoid with semi-axes {:.2}, {:.2}, {:.2} mm in the {} ({} of {} \
+             bootstrap replicates in blocks of {} frames)",
+            s[0],
+            s[1],
+            s[2],
+            if r.frame.is_some() {
+                "technical frame"
+            } else {
+                "file's frame"
+            },
+            g.succeeded,
+            g.replicates,
+            g.block_frames
+        );
     }
     if let Some(e) = &r.fit.es {
         println!(

@@ -170,6 +170,51 @@ fn every_center_method_runs_and_esm_matches_geometric_on_real_data() {
 }
 
 #[test]
+fn a_real_hip_centre_gets_a_seeded_confidence_ellipsoid() {
+    let run = |seed: &str| {
+        json_of(&handkin(&[
+            "center",
+            &testdata(HIP),
+            "--markers",
+            "RLFE,RMFE,RTHI1,RTHI2,RTHI3",
+            "--frame-markers",
+            "RASIS,LASIS,LPSIS,RPSIS",
+            "--method",
+            "geometric",
+            "--bootstrap",
+            "30",
+            "--seed",
+            seed,
+            "--json",
+        ]))
+    };
+    let v = run("5");
+    let conf = &v["confidence"];
+    assert_eq!(conf["frame"], "technical frame");
+    assert_eq!(conf["succeeded"], 30);
+    let semi: Vec<f64> = conf["ellipsoid"]["semi_axes_mm"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    // Markers 148–414 mm from the hip over 56° of motion: a few mm to a couple of cm.
+    assert!(semi[0] >= semi[1] && semi[1] >= semi[2], "{semi:?}");
+    assert!(semi[2] > 0.5 && semi[0] < 40.0, "{semi:?}");
+    assert_eq!(run("5")["confidence"], v["confidence"]);
+    assert_ne!(run("6")["confidence"], v["confidence"]);
+    // Without --bootstrap the contract is as before.
+    let plain = json_of(&handkin(&[
+        "center",
+        &testdata(HIP),
+        "--markers",
+        "RLFE,RMFE,RTHI1,RTHI2,RTHI3",
+        "--json",
+    ]));
+    assert!(plain["confidence"].is_null());
+}
+
+#[test]
 fn axis_json_is_a_unit_vector_along_the_knee() {
     let v = json_of(&handkin(&[
         "axis",

@@ -1260,7 +1260,12 @@ fn run_bootstrap(
             // Frame 0 stays first: the reference pose, redrawn below.
             let mut idx = Vec::with_capacity(n + 1);
             idx.push(0);
-            idx.extend(block_indices(n, block, splitmix(seed)));
+            idx.extend(block_indices(
+                n,
+                block,
+                Some(crate::uncertainty::STRATUM_BLOCKS),
+                splitmix(seed),
+            ));
             let mut frames = BTreeMap::new();
             for (seg, sf) in &c.frames {
                 let pose0 = c.pose0(*seg);

@@ -185,3 +185,142 @@ pub fn fit_axis_in(
         fit,
     })
 }
+
+/// A single centre's 95% confidence region and how it was made (see
+/// [`center_region`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CenterRegion {
+    /// The ellipsoid, in the frame the centre was fitted in (the proximal
+    /// segment's technical frame, or the file's frame without one).
+    pub ellipsoid: crate::uncertainty::Ellipsoid,
+    /// Replicates asked for, and those that succeeded.
+    pub replicates: usize,
+    /// Replicates whose fit succeeded.
+    pub succeeded: usize,
+    /// Frames per block.
+    pub block_frames: usize,
+    /// The noise added in the noise-injection replicates, σ per coordinate, mm.
+    pub noise_sd_mm: f64,
+}
+
+/// The 95% confidence region of the centre about which `moving` rotate, in
+/// the frame of `frame` if given: the bootstrap of [`crate::uncertainty`]
+/// for one joint. `replicates` local block-bootstrap replicates of the
+/// (local) trajectories give the covariance, and half as many
+/// noise-injection replicates (Gaussian noise of σ = the fit's residual RMS,
+/// one component of the noise) the bias that noise gives. The blocks are
+/// drawn over the whole trial, not within strata as for the hand. Every replicate is
+/// refitted with the geometric fit (CFS for a CFS fit), which minimises the
+/// same cost as ESM. The reference pose does not enter: the region is in the
+/// frame the centre was fitted in. `None` when fewer than
+/// [`crate::uncertainty::MIN_REPLICATES`] replicates succeed.
+///
+/// # Errors
+/// As [`fit_center_in`].
+pub fn center_region(
+    data: &MarkerData,
+    moving: &[String],
+    frame: Option<&[String]>,
+    opts: &CenterOptions,
+    fit: &CenterFit,
+    replicates: usize,
+    seed: u64,
+) -> Result<Option<CenterRegion>, Error> {
+    use crate::uncertainty::{block_indices, block_length, decorrelation_lag, ellipsoid};
+    use handkin_fit::{CenterMethod, estimate_center};
+    use rand::{RngExt, SeedableRng};
+    use rayon::prelude::*;
+
+    let (t, _) = prepare(data, moving, frame)?;
+    let n = t.n_frames();
+    let c = fit.center;
+    let radii: Vec<f64> = t
+        .samples()
+        .iter()
+        .map(|m| {
+            let d: Vec<f64> = m.iter().flatten().map(|p| (p - c).norm()).collect();
+            d.iter().sum::<f64>() / d.len().max(1) as f64
+        })
+        .collect();
+    let residual: Vec<Option<f64>> = (0..n)
+        .map(|j| {
+            let (mut sum, mut k) = (0.0, 0usize);
+            for (i, m) in t.samples().iter().enumerate() {
+                if let Some(p) = &m[j] {
+                    sum += ((p - c).norm() - radii[i]).powi(2);
+                    k += 1;
+                }
+            }
+            (k > 0).then(|| (sum / k as f64).sqrt())
+        })
+        .collect();
+    let block = block_length(n, decorrelation_lag(&residual));
+    let refit = CenterOptions {
+        method: if opts.method == CenterMethod::Cfs {
+            CenterMethod::Cfs
+        } else {
+            CenterMethod::Geometric
+        },
+        ..*opts
+    };
+    let with_samples = |samples: Vec<Vec<Option<Point3<f64>>>>| {
+        Trajectories::new(t.labels().to_vec(), samples)
+            .ok()
+            .and_then(|tr| estimate_center(&tr, &refit).ok())
+            .map(|e| e.center)
+    };
+    let mix = crate::experiments::splitmix64;
+    let centres: Vec<Point3<f64>> = (0..replicates)
+        .into_par_iter()
+        .filter_map(|r| {
+            // One stratum: a single joint's trial is one motion throughout (see
+            // DESIGN.md on why strata would make its regions too small).
+            let idx = block_indices(n, block, None, mix(mix(seed ^ 0x4A4F_494E) ^ r as u64));
+            with_samples(
+                t.samples()
+                    .iter()
+                    .map(|m| idx.iter().map(|&f| m[f]).collect())
+                    .collect(),
+            )
+        })
+        .collect();
+    let sigma = fit.rms_mm;
+    let base = estimate_center(&t, &refit).map(|e| e.center).ok();
+    let noisy: Vec<Point3<f64>> = (0..replicates.div_ceil(2))
+        .into_par_iter()
+        .filter_map(|r| {
+            let mut rng =
+                rand_chacha::ChaCha8Rng::seed_from_u64(mix(mix(seed ^ 0x4E4F_4953) ^ r as u64));
+            let mut normal = || {
+                let u: f64 = 1.0 - rng.random::<f64>();
+                let v: f64 = rng.random();
+                (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+            };
+            with_samples(
+                t.samples()
+                    .iter()
+                    .map(|m| {
+                        m.iter()
+                            .map(|p| {
+                                p.map(|p| p + Vector3::new(normal(), normal(), normal()) * sigma)
+                            })
+                            .collect()
+                    })
+                    .collect(),
+            )
+        })
+        .collect();
+    let bias = match base {
+        Some(b) if noisy.len() >= crate::uncertainty::MIN_REPLICATES => {
+            noisy.iter().map(|p| p.coords).sum::<Vector3<f64>>() / noisy.len() as f64 - b.coords
+        }
+        _ => Vector3::zeros(),
+    };
+    Ok(ellipsoid(&centres, &bias).map(|e| CenterRegion {
+        ellipsoid: e,
+        replicates,
+        succeeded: centres.len(),
+        block_frames: block,
+        noise_sd_mm: sigma,
+    }))
+}

@@ -304,13 +304,19 @@ pub fn decorrelation_lag(series: &[Option<f64>]) -> usize {
 pub const STRATUM_BLOCKS: usize = 5;
 
 /// Frame indices of one local block-bootstrap replicate of `n` frames in
-/// blocks of `block`: the trial is cut into strata of [`STRATUM_BLOCKS`]
-/// blocks, and each stratum is refilled with blocks whose starts are drawn
-/// uniformly within it (a stratum shorter than a block is kept as it is).
-/// Every part of the motion keeps its share of the frames.
-pub fn block_indices(n: usize, block: usize, seed: u64) -> Vec<usize> {
+/// blocks of `block`: the trial is cut into strata of `stratum_blocks`
+/// blocks ([`STRATUM_BLOCKS`] for a whole hand; `None` for one stratum, the
+/// plain moving-block bootstrap), and each stratum is refilled with blocks
+/// whose starts are drawn uniformly within it (a stratum shorter than a block
+/// is kept as it is). Every part of the motion keeps its share of the frames.
+pub fn block_indices(
+    n: usize,
+    block: usize,
+    stratum_blocks: Option<usize>,
+    seed: u64,
+) -> Vec<usize> {
     let block = block.clamp(1, n.max(1));
-    let width = block * STRATUM_BLOCKS;
+    let width = stratum_blocks.map_or(n.max(1), |k| block * k.max(1));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(n + block);
     let mut start = 0;
@@ -531,7 +537,7 @@ mod tests {
 
     #[test]
     fn block_indices_cover_n_frames_in_contiguous_blocks_within_strata() {
-        let idx = block_indices(103, 10, 7);
+        let idx = block_indices(103, 10, Some(STRATUM_BLOCKS), 7);
         assert_eq!(idx.len(), 103);
         // Strata of 50 frames: 0..50, 50..100, 100..103 (shorter than a block: kept).
         for (k, chunk) in idx.chunks(50).enumerate() {
@@ -549,8 +555,8 @@ mod tests {
             }
         }
         assert_eq!(&idx[100..], &[100, 101, 102]);
-        assert_eq!(idx, block_indices(103, 10, 7));
-        assert_ne!(idx, block_indices(103, 10, 8));
+        assert_eq!(idx, block_indices(103, 10, Some(STRATUM_BLOCKS), 7));
+        assert_ne!(idx, block_indices(103, 10, Some(STRATUM_BLOCKS), 8));
     }
 
     #[test]

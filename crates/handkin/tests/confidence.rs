@@ -294,3 +294,44 @@ fn a_left_hand_with_gaps_gets_regions_that_hold_its_truth_when_noise_free() {
         }
     }
 }
+
+#[test]
+fn a_single_centres_region_holds_the_simulated_truth_most_of_the_time() {
+    use handkin::fit::{CenterMethod, CenterOptions, fit_center};
+    use handkin::io::{FileFormat, MarkerData, Units};
+    use handkin::joint::center_region;
+    use handkin::sim::JointTrial;
+    // The paper's single joint (Fig. 7 layout), 40° of flexion with ±10° of
+    // abduction and 1 mm noise, no artefact: 40 trials.
+    let labels: Vec<String> = ["P1", "P2", "P3"].iter().map(|s| s.to_string()).collect();
+    let opts = CenterOptions::with_method(CenterMethod::Geometric);
+    let mut inside = 0;
+    let trials = 40;
+    for k in 0..trials {
+        let sim = JointTrial::center(40.0, 1.0, 0.0, 100 + k);
+        let t = sim.markers().unwrap();
+        let data = MarkerData {
+            source: format!("sim-{k}"),
+            labels: labels.clone(),
+            rate_hz: sim.rate_hz,
+            first_frame: 1,
+            declared_units: Units::Millimetres,
+            points: t.samples().to_vec(),
+            warnings: Vec::new(),
+            format: FileFormat::Trc,
+            software: None,
+        };
+        let fit = fit_center(&t, &opts).unwrap();
+        let region = center_region(&data, &labels, None, &opts, &fit, 30, 7)
+            .unwrap()
+            .expect("a region");
+        assert_eq!(region.succeeded, 30);
+        if region.ellipsoid.contains(&fit.center, &sim.true_center()) {
+            inside += 1;
+        }
+    }
+    println!("single centre: {inside} of {trials} regions hold the truth");
+    // 95% nominal; 34 is the 5% quantile of a binomial(40, 0.95). These seeds
+    // give 38 (the same check over 100 trials with 100 replicates: 92).
+    assert!(inside >= 34, "{inside} of {trials}");
+}
