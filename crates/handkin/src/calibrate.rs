@@ -66,7 +66,7 @@ use handkin_fit::{
 };
 use handkin_io::MarkerData;
 use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde_json::{Value, json};
@@ -80,7 +80,7 @@ use crate::protocol::{Protocol, min_markers};
 use crate::trial;
 use crate::uncertainty::{
     BootstrapInfo, JointConfidence, LEVEL, MIN_REPLICATES, block_indices, block_length, cone,
-    decorrelation_lag, ellipsoid,
+    decorrelation_lag, ellipsoid, normal3, per_frame_rms,
 };
 
 /// The estimator used for every joint.
@@ -526,15 +526,7 @@ impl Calib<'_> {
     /// The residual series and gate check of a centre fit (in the parent's frame).
     fn center_extras(&self, joint: JointId, t: &Trajectories, fit: &CenterFit) -> Extras {
         let c = fit.center;
-        let radii: Vec<f64> = t
-            .samples()
-            .iter()
-            .map(|m| {
-                let d: Vec<f64> = m.iter().flatten().map(|p| (p - c).norm()).collect();
-                d.iter().sum::<f64>() / d.len().max(1) as f64
-            })
-            .collect();
-        let values_mm = per_frame_rms(t, |i, p| ((p - c).norm() - radii[i]).powi(2));
+        let values_mm = crate::uncertainty::sphere_residuals(t, &c);
         let (parent, child) = (joint.parent(), joint.child());
         // The rotation's principal directions in the parent's frame; the markers
         // relative to the centre in the frame (x, y, z) = (e1 × e2, e2, e1).
@@ -639,22 +631,6 @@ impl Calib<'_> {
             .filter_map(|i| self.data.trajectory(i).first().copied().flatten())
             .collect()
     }
-}
-
-/// The root mean square over the markers present of `sq(marker, point)` in every frame.
-fn per_frame_rms(t: &Trajectories, sq: impl Fn(usize, &Point3<f64>) -> f64) -> Vec<Option<f64>> {
-    (0..t.n_frames())
-        .map(|j| {
-            let (mut sum, mut n) = (0.0, 0usize);
-            for (i, m) in t.samples().iter().enumerate() {
-                if let Some(p) = &m[j] {
-                    sum += sq(i, p);
-                    n += 1;
-                }
-            }
-            (n > 0).then(|| (sum / n as f64).sqrt())
-        })
-        .collect()
 }
 
 /// The rotation vectors of the child relative to the parent, from the first
@@ -1507,16 +1483,6 @@ fn deformation_warnings(frames: &BTreeMap<SegmentId, SegmentFrames>) -> Vec<Stri
 fn segment_noise_sd(sf: &SegmentFrames) -> f64 {
     let m = sf.reference.len() as f64;
     sf.rms_mm * (m / (3.0 * m - 6.0)).sqrt()
-}
-
-/// A vector of three independent standard normal draws (Box–Muller).
-fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    let mut one = || {
-        let u: f64 = 1.0 - rng.random::<f64>();
-        let v: f64 = rng.random();
-        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-    };
-    Vector3::new(one(), one(), one())
 }
 
 fn splitmix(x: u64) -> u64 {

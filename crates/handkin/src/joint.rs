@@ -228,32 +228,12 @@ pub fn center_region(
 ) -> Result<Option<CenterRegion>, Error> {
     use crate::uncertainty::{block_indices, block_length, decorrelation_lag, ellipsoid};
     use handkin_fit::{CenterMethod, estimate_center};
-    use rand::{RngExt, SeedableRng};
+    use rand::SeedableRng;
     use rayon::prelude::*;
 
     let (t, _) = prepare(data, moving, frame)?;
     let n = t.n_frames();
-    let c = fit.center;
-    let radii: Vec<f64> = t
-        .samples()
-        .iter()
-        .map(|m| {
-            let d: Vec<f64> = m.iter().flatten().map(|p| (p - c).norm()).collect();
-            d.iter().sum::<f64>() / d.len().max(1) as f64
-        })
-        .collect();
-    let residual: Vec<Option<f64>> = (0..n)
-        .map(|j| {
-            let (mut sum, mut k) = (0.0, 0usize);
-            for (i, m) in t.samples().iter().enumerate() {
-                if let Some(p) = &m[j] {
-                    sum += ((p - c).norm() - radii[i]).powi(2);
-                    k += 1;
-                }
-            }
-            (k > 0).then(|| (sum / k as f64).sqrt())
-        })
-        .collect();
+    let residual = crate::uncertainty::sphere_residuals(&t, &fit.center);
     let block = block_length(n, decorrelation_lag(&residual));
     let refit = CenterOptions {
         method: if opts.method == CenterMethod::Cfs {
@@ -291,19 +271,12 @@ pub fn center_region(
         .filter_map(|r| {
             let mut rng =
                 rand_chacha::ChaCha8Rng::seed_from_u64(mix(mix(seed ^ 0x4E4F_4953) ^ r as u64));
-            let mut normal = || {
-                let u: f64 = 1.0 - rng.random::<f64>();
-                let v: f64 = rng.random();
-                (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-            };
             with_samples(
                 t.samples()
                     .iter()
                     .map(|m| {
                         m.iter()
-                            .map(|p| {
-                                p.map(|p| p + Vector3::new(normal(), normal(), normal()) * sigma)
-                            })
+                            .map(|p| p.map(|p| p + crate::uncertainty::normal3(&mut rng) * sigma))
                             .collect()
                     })
                     .collect(),

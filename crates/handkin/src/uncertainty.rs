@@ -65,6 +65,7 @@
 //! motion). VALIDATION.md reports the coverage reached on the virtual hand,
 //! with and without such an artefact.
 
+use handkin_fit::Trajectories;
 use nalgebra::{Matrix2, Matrix3, Point3, SymmetricEigen, Unit, Vector2, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -335,6 +336,50 @@ pub fn block_indices(
         start = end;
     }
     out
+}
+
+/// The distance of every sample from the sphere about `center` that fits
+/// its marker (radius: the marker's mean distance), as the RMS over the
+/// markers present in each frame, mm: a centre fit's residual over time.
+pub fn sphere_residuals(t: &Trajectories, center: &Point3<f64>) -> Vec<Option<f64>> {
+    let radii: Vec<f64> = t
+        .samples()
+        .iter()
+        .map(|m| {
+            let d: Vec<f64> = m.iter().flatten().map(|p| (p - center).norm()).collect();
+            d.iter().sum::<f64>() / d.len().max(1) as f64
+        })
+        .collect();
+    per_frame_rms(t, |i, p| ((p - center).norm() - radii[i]).powi(2))
+}
+
+/// The root mean square over the markers present of `sq(marker, point)` in every frame.
+pub fn per_frame_rms(
+    t: &Trajectories,
+    sq: impl Fn(usize, &Point3<f64>) -> f64,
+) -> Vec<Option<f64>> {
+    (0..t.n_frames())
+        .map(|j| {
+            let (mut sum, mut n) = (0.0, 0usize);
+            for (i, m) in t.samples().iter().enumerate() {
+                if let Some(p) = &m[j] {
+                    sum += sq(i, p);
+                    n += 1;
+                }
+            }
+            (n > 0).then(|| (sum / n as f64).sqrt())
+        })
+        .collect()
+}
+
+/// A vector of three independent standard normal draws (Box–Muller).
+pub fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    let mut one = || {
+        let u: f64 = 1.0 - rng.random::<f64>();
+        let v: f64 = rng.random();
+        (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+    };
+    Vector3::new(one(), one(), one())
 }
 
 /// The sample covariance (with `n − 1`) of points about their mean.
