@@ -160,13 +160,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         let (r, t) = run_table2(&pool, &settings, threads, "table2")?;
         write_table2(&args.out, "table2", &r)?;
         print!("{}", table2_side_by_side(&r));
-        println!(
-            "{} calibrations in {:.1} s on {threads} thread{}; files in {}",
-            settings.units(),
-            t.as_secs_f64(),
-            if threads == 1 { "" } else { "s" },
-            args.out.display()
-        );
+        print_calibrations_done(settings.units(), t, threads, &args.out);
         Some((r, t))
     } else {
         None
@@ -182,13 +176,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         let (r, t) = fig9::run(&pool, &settings, threads)?;
         fig9::write(&args.out, &r)?;
         print!("{}", fig9::side_by_side(&r));
-        println!(
-            "{} calibrations in {:.1} s on {threads} thread{}; files in {}",
-            settings.units(),
-            t.as_secs_f64(),
-            if threads == 1 { "" } else { "s" },
-            args.out.display()
-        );
+        print_calibrations_done(settings.units(), t, threads, &args.out);
         Some((r, t))
     } else {
         None
@@ -2043,6 +2031,16 @@ struct Extra<'a> {
     fig9: Option<(&'a Fig9Result, Duration)>,
     real: Option<&'a str>,
     coverage: Option<&'a str>,
+}
+
+/// The line that ends a whole-hand run (Table 2, Fig. 9).
+fn print_calibrations_done(units: usize, t: Duration, threads: usize, out: &std::path::Path) {
+    println!(
+        "{units} calibrations in {:.1} s on {threads} thread{}; files in {}",
+        t.as_secs_f64(),
+        if threads == 1 { "" } else { "s" },
+        out.display()
+    );
 }
 
 /// The files `handkin coverage --out` writes into the output directory, in

@@ -1321,22 +1321,7 @@ pub mod table2 {
             );
             let mut d = dlo as i32;
             while d <= dhi as i32 {
-                let y = ymap(10f64.powi(d));
-                let _ = writeln!(
-                    s,
-                    r##"<line x1="{x0:.1}" y1="{y:.1}" x2="{x1:.1}" y2="{y:.1}" stroke="#ddd"/>"##
-                );
-                let label = if d >= 0 {
-                    format!("{}", 10f64.powi(d))
-                } else {
-                    format!("{:.*}", (-d) as usize, 10f64.powi(d))
-                };
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
-                    x0 - 6.0,
-                    y + 4.0
-                );
+                super::svg::decade_gridline(&mut s, d, ymap(10f64.powi(d)), x0, x1);
                 d += 1;
             }
             let _ = writeln!(
@@ -1451,6 +1436,25 @@ mod svg {
             "esm" => "2 3",
             _ => "10 3 2 3",
         }
+    }
+
+    /// A decade's grid line across the panel from `x0` to `x1` at height `y`, labelled 10^`d` at its left.
+    pub(super) fn decade_gridline(s: &mut String, d: i32, y: f64, x0: f64, x1: f64) {
+        let _ = writeln!(
+            s,
+            r##"<line x1="{x0:.1}" y1="{y:.1}" x2="{x1:.1}" y2="{y:.1}" stroke="#ddd"/>"##
+        );
+        let label = if d >= 0 {
+            format!("{}", 10f64.powi(d))
+        } else {
+            format!("{:.*}", (-d) as usize, 10f64.powi(d))
+        };
+        let _ = writeln!(
+            s,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
+            x0 - 6.0,
+            y + 4.0
+        );
     }
 
     fn escape(s: &str) -> String {
@@ -1615,22 +1619,7 @@ mod svg {
             );
             let mut d = dlo as i32;
             while d <= dhi as i32 {
-                let y = ymap(10f64.powi(d));
-                let _ = writeln!(
-                    s,
-                    r##"<line x1="{x0:.1}" y1="{y:.1}" x2="{x1:.1}" y2="{y:.1}" stroke="#ddd"/>"##
-                );
-                let label = if d >= 0 {
-                    format!("{}", 10f64.powi(d))
-                } else {
-                    format!("{:.*}", (-d) as usize, 10f64.powi(d))
-                };
-                let _ = writeln!(
-                    s,
-                    r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{label}</text>"#,
-                    x0 - 6.0,
-                    y + 4.0
-                );
+                decade_gridline(&mut s, d, ymap(10f64.powi(d)), x0, x1);
                 if d < dhi as i32 {
                     for k in 2..10 {
                         let y = ymap(k as f64 * 10f64.powi(d));
