@@ -20,6 +20,8 @@
 //! - [`Trajectories`]: the input.
 //! - [`fit_center`] with [`CenterOptions`] → [`CenterFit`]; methods in [`CenterMethod`].
 //! - [`fit_axis`] with [`AxisOptions`] → [`AxisFit`]; methods in [`AxisMethod`].
+//! - [`fit_two_axis`] with [`TwoAxisOptions`] → [`TwoAxisFit`]: the two axes of a 2-DoF joint
+//!   from its segments' relative rotations.
 //! - [`EsOptions`] and [`EsReport`]: the evolution strategy's settings and what it did.
 //! - [`FitError`] with [`FitErrorKind`]: degenerate input, with the numbers.
 //!
@@ -54,6 +56,7 @@ mod error;
 pub mod es;
 pub mod frame;
 mod kernels;
+pub mod two_axis;
 
 pub use axis::{AxisFit, AxisMethod, AxisOptions, fit_axis};
 pub use center::{
@@ -64,6 +67,7 @@ pub use diag::MarkerRadius;
 pub use error::{FitError, FitErrorKind};
 pub use es::{DEFAULT_SEED, EsOptions, EsReport, EsStop};
 pub use frame::{SegmentFrames, express_in_segment, fit_rigid, principal_frame, track_segment};
+pub use two_axis::{TwoAxisFit, TwoAxisOptions, fit_two_axis};
 
 /// The fewest present samples a marker needs to take part in a fit.
 pub const MIN_FRAMES: usize = 10;

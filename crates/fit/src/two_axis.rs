@@ -1,0 +1,508 @@
+//! The two axes of a 2-DoF joint from the relative rotations of its two
+//! segments: the universal-joint condition.
+//!
+//! A joint with two rotational degrees of freedom (the wrist, a finger's MCP,
+//! the thumb's TM) is modelled as two axes through one centre: an axis `u`
+//! fixed in the parent segment and an axis `v` fixed in the child. Whatever
+//! the two angles, the angle between them stays β, so with `R(t)` the
+//! rotation taking the child's technical frame to the parent's at frame `t`,
+//!
+//! ```text
+//! uᵀ R(t) v = cos β     for every frame t.
+//! ```
+//!
+//! [`fit_two_axis`] minimises Σₜ (uᵀ R(t) v − cos β)² over the two unit
+//! vectors (β = 90° by default, or fitted), with every frame in which both
+//! segments are defined. Only the rotations enter: no single frame is a
+//! reference, and the centre is a separate fit (a sphere through the child's
+//! markers, [`crate::fit_center`]).
+//!
+//! The condition does not say which axis belongs to which segment: the
+//! rotations' two principal directions give two starts (the first in the
+//! parent and the second in the child, and the other way round), and the one
+//! with the smaller cost is kept. The other cost is reported beside it, so
+//! that a caller can tell how clearly the data chose.
+//!
+//! The fit: alternating smallest-eigenvector steps (with `u` held, `v` is the
+//! least eigenvector of Σ aₜaₜᵀ, aₜ = R(t)ᵀu, centred when β is free; then the
+//! other way round), which lower the cost at every step, then Levenberg–
+//! Marquardt on the tangent planes of both vectors (and cos β when free) to
+//! polish. References: Gamage and Lasenby (2002) fit an axis from rotations in
+//! the same spirit for a hinge; the universal-joint condition is the usual
+//! model of the wrist's two axes (Brand and Hollister 1993) and of the thumb's
+//! TM (Hollister et al. 1992, whose axes are not orthogonal).
+
+use nalgebra::{Matrix3, Matrix5, SymmetricEigen, Unit, UnitQuaternion, Vector3, Vector5};
+
+use crate::error::{FitError, FitErrorKind};
+
+/// Settings of [`fit_two_axis`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwoAxisOptions {
+    /// The angle between the two axes, radians; `None` fits it.
+    pub beta: Option<f64>,
+}
+
+impl Default for TwoAxisOptions {
+    fn default() -> Self {
+        Self {
+            beta: Some(std::f64::consts::FRAC_PI_2),
+        }
+    }
+}
+
+/// What [`fit_two_axis`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwoAxisFit {
+    /// The axis fixed in the parent, in the parent's frame.
+    pub parent_axis: Unit<Vector3<f64>>,
+    /// The axis fixed in the child, in the child's frame.
+    pub child_axis: Unit<Vector3<f64>>,
+    /// The angle between the axes, radians (the given one, or the fitted one).
+    pub beta: f64,
+    /// Whether the parent's axis came from the rotations' first principal
+    /// direction (the one with the larger range) rather than the second.
+    pub parent_is_first: bool,
+    /// RMS over the frames of the condition's residual, as an angle:
+    /// (uᵀR v − cos β) / sin β, degrees.
+    pub rms_deg: f64,
+    /// The residual's frame-to-frame noise: RMS of its first differences over √2,
+    /// degrees. Near [`TwoAxisFit::rms_deg`] when the model explains the
+    /// motion and only noise is left; well below it when a smooth motion that
+    /// two fixed axes cannot make is left in the residual.
+    pub noise_deg: f64,
+    /// The same RMS for the other assignment (the axes' roles swapped), degrees.
+    pub other_rms_deg: f64,
+    /// Range of rotation about the parent's axis, 1st to 99th percentile, degrees.
+    pub parent_range_deg: f64,
+    /// Range of rotation about the child's axis, 1st to 99th percentile, degrees.
+    pub child_range_deg: f64,
+    /// Frames in which both segments are defined.
+    pub frames_used: usize,
+    /// Levenberg–Marquardt iterations of the kept assignment.
+    pub iterations: usize,
+}
+
+/// The fewest frames [`fit_two_axis`] takes.
+pub const MIN_ROTATIONS: usize = 10;
+
+/// Below this range (degrees) about its axis a DoF does not fix the other axis.
+pub const MIN_RANGE_DEG: f64 = 5.0;
+
+struct Solved {
+    u: Vector3<f64>,
+    v: Vector3<f64>,
+    c: f64,
+    cost: f64,
+    iterations: usize,
+}
+
+fn tangent(a: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let helper = if a.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let p = a.cross(&helper).normalize();
+    let q = a.cross(&p);
+    (p, q)
+}
+
+fn least_eigenvector(m: &Matrix3<f64>) -> Vector3<f64> {
+    let eig = SymmetricEigen::new(*m);
+    eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
+}
+
+/// Σ (aᵀx − c)² minimised over unit x: the least eigenvector of the scatter
+/// of the a's (centred when c is free).
+fn best_side(a: &[Vector3<f64>], free: bool, keep: &Vector3<f64>) -> Vector3<f64> {
+    let n = a.len() as f64;
+    let mean = if free {
+        a.iter().sum::<Vector3<f64>>() / n
+    } else {
+        Vector3::zeros()
+    };
+    let m = a.iter().fold(Matrix3::zeros(), |m, x| {
+        m + (x - mean) * (x - mean).transpose()
+    });
+    let x = least_eigenvector(&m);
+    if x.dot(keep) < 0.0 { -x } else { x }
+}
+
+fn cost(rs: &[Matrix3<f64>], u: &Vector3<f64>, v: &Vector3<f64>, c: f64) -> f64 {
+    rs.iter().map(|r| (u.dot(&(r * v)) - c).powi(2)).sum()
+}
+
+fn solve(rs: &[Matrix3<f64>], u0: Vector3<f64>, v0: Vector3<f64>, beta: Option<f64>) -> Solved {
+    let free = beta.is_none();
+    let (mut u, mut v) = (u0.normalize(), v0.normalize());
+    let mean_c = |u: &Vector3<f64>, v: &Vector3<f64>| {
+        rs.iter().map(|r| u.dot(&(r * v))).sum::<f64>() / rs.len() as f64
+    };
+    let mut c = beta.map_or_else(|| mean_c(&u, &v), f64::cos);
+    // Alternating steps: each lowers the cost.
+    for _ in 0..8 {
+        let a: Vec<Vector3<f64>> = rs.iter().map(|r| r.transpose() * u).collect();
+        v = best_side(&a, free, &v);
+        let b: Vec<Vector3<f64>> = rs.iter().map(|r| r * v).collect();
+        u = best_side(&b, free, &u);
+        if free {
+            c = mean_c(&u, &v);
+        }
+    }
+    // Levenberg–Marquardt on (tangent of u, tangent of v, c).
+    let np = if free { 5 } else { 4 };
+    let mut f = cost(rs, &u, &v, c);
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    for _ in 0..100 {
+        iterations += 1;
+        let (p1, p2) = tangent(&u);
+        let (q1, q2) = tangent(&v);
+        let mut jtj = Matrix5::<f64>::zeros();
+        let mut jtr = Vector5::<f64>::zeros();
+        for r in rs {
+            let rv = r * v;
+            let rtu = r.transpose() * u;
+            let res = u.dot(&rv) - c;
+            let dc = if free { -1.0 } else { 0.0 };
+            let j = Vector5::new(p1.dot(&rv), p2.dot(&rv), q1.dot(&rtu), q2.dot(&rtu), dc);
+            jtj += j * j.transpose();
+            jtr += j * res;
+        }
+        let mut improved = false;
+        for _ in 0..10 {
+            let mut a = jtj;
+            for k in 0..np {
+                a[(k, k)] *= 1.0 + lambda;
+                a[(k, k)] += 1e-15;
+            }
+            if !free {
+                // cos β is held: its row and column are zero; keep the system regular.
+                a[(4, 4)] = 1.0;
+            }
+            let g = -jtr;
+            let Some(step) = a.cholesky().map(|ch| ch.solve(&g)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let nu = (u + p1 * step[0] + p2 * step[1]).normalize();
+            let nv = (v + q1 * step[2] + q2 * step[3]).normalize();
+            let nc = if free {
+                (c + step[4]).clamp(-0.999, 0.999)
+            } else {
+                c
+            };
+            let nf = cost(rs, &nu, &nv, nc);
+            if nf.is_finite() && nf <= f {
+                let small = step.norm() < 1e-12;
+                u = nu;
+                v = nv;
+                c = nc;
+                f = nf;
+                lambda = (lambda / 10.0).max(1e-12);
+                improved = !small;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    Solved {
+        u,
+        v,
+        c,
+        cost: f,
+        iterations,
+    }
+}
+
+/// The rotation angle of `w`'s projection about `axis`, relative to `reference`.
+fn angle_about(axis: &Vector3<f64>, w: &Vector3<f64>, reference: &Vector3<f64>) -> f64 {
+    let (p, q) = tangent(axis);
+    let (a, b) = (w.dot(&p), w.dot(&q));
+    let (ra, rb) = (reference.dot(&p), reference.dot(&q));
+    let ang = b.atan2(a) - rb.atan2(ra);
+    (ang + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn percentile_range_deg(mut v: Vec<f64>) -> f64 {
+    if v.len() < 2 {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    (at(0.99) - at(0.01)).to_degrees()
+}
+
+/// The mean of rotations projected back onto SO(3) (the chordal L2 mean).
+pub fn mean_rotation(rs: &[Matrix3<f64>]) -> Matrix3<f64> {
+    let m = rs.iter().sum::<Matrix3<f64>>();
+    let svd = m.svd(true, true);
+    match (svd.u, svd.v_t) {
+        (Some(u), Some(vt)) => {
+            let d = (u * vt).determinant().signum();
+            u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt
+        }
+        _ => Matrix3::identity(),
+    }
+}
+
+/// Fits the two axes of a 2-DoF joint to the parent-from-child rotations of
+/// its segments (`None` where either segment is undefined). See the module docs.
+///
+/// # Errors
+/// - [`FitErrorKind::TooFewFrames`] with fewer than [`MIN_ROTATIONS`] defined frames;
+/// - [`FitErrorKind::NonFinite`] when a rotation holds a NaN;
+/// - [`FitErrorKind::IllPosed`] when the rotations span less than
+///   [`MIN_RANGE_DEG`] about either principal direction: one DoF did not move,
+///   and the other axis is not determined.
+pub fn fit_two_axis(
+    parent_from_child: &[Option<UnitQuaternion<f64>>],
+    opts: &TwoAxisOptions,
+) -> Result<TwoAxisFit, FitError> {
+    let rs: Vec<Matrix3<f64>> = parent_from_child
+        .iter()
+        .flatten()
+        .map(|q| q.to_rotation_matrix().into_inner())
+        .collect();
+    if rs.len() < MIN_ROTATIONS {
+        return Err(FitError::new(
+            FitErrorKind::TooFewFrames,
+            format!(
+                "two-axis fit: {} frames with both segments defined, fewer than {MIN_ROTATIONS}",
+                rs.len()
+            ),
+        ));
+    }
+    if rs.iter().any(|r| r.iter().any(|x| !x.is_finite())) {
+        return Err(FitError::new(
+            FitErrorKind::NonFinite,
+            "two-axis fit: a relative rotation is not finite",
+        ));
+    }
+    if let Some(b) = opts.beta
+        && !(b.is_finite() && b > 0.05 && b < std::f64::consts::PI - 0.05)
+    {
+        return Err(FitError::new(
+            FitErrorKind::IllPosed,
+            format!(
+                "two-axis fit: the angle between the axes must lie strictly between 3 and 177 deg, got {:.1} deg",
+                b.to_degrees()
+            ),
+        ));
+    }
+    let mean = mean_rotation(&rs);
+    // The rotations about the mean, as rotation vectors in the parent's frame.
+    let omegas: Vec<Vector3<f64>> = rs
+        .iter()
+        .map(|r| {
+            let d = nalgebra::Rotation3::from_matrix_unchecked(r * mean.transpose());
+            d.scaled_axis()
+        })
+        .collect();
+    let scatter = omegas
+        .iter()
+        .fold(Matrix3::zeros(), |m, w| m + w * w.transpose());
+    let eig = SymmetricEigen::new(scatter);
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let e: Vec<Vector3<f64>> = idx
+        .iter()
+        .map(|&k| eig.eigenvectors.column(k).into_owned())
+        .collect();
+    let spread = |d: &Vector3<f64>| percentile_range_deg(omegas.iter().map(|w| w.dot(d)).collect());
+    let (r1, r2) = (spread(&e[0]), spread(&e[1]));
+    if r2 < MIN_RANGE_DEG {
+        return Err(FitError::new(
+            FitErrorKind::IllPosed,
+            format!(
+                "two-axis fit: the rotations span {r1:.1} deg about their main direction but only {r2:.1} deg \
+                 about the second (below {MIN_RANGE_DEG} deg): one degree of freedom did not move, so its axis \
+                 is not determined"
+            ),
+        ));
+    }
+    let a = solve(&rs, e[0], mean.transpose() * e[1], opts.beta);
+    let b = solve(&rs, e[1], mean.transpose() * e[0], opts.beta);
+    let (kept, other, first) = if a.cost <= b.cost {
+        (a, b, true)
+    } else {
+        (b, a, false)
+    };
+    let Solved {
+        mut u,
+        mut v,
+        mut c,
+        cost: f,
+        iterations,
+    } = kept;
+    if !(u.iter().chain(v.iter()).all(|x| x.is_finite()) && c.is_finite() && f.is_finite()) {
+        return Err(FitError::new(
+            FitErrorKind::Numerical,
+            "two-axis fit: the solver produced a non-finite value",
+        ));
+    }
+    // Signs: u's largest component positive; v so that cos β ≥ 0 (or, at
+    // 90°, its largest component positive).
+    if u[u.iamax()] < 0.0 {
+        u = -u;
+        c = -c;
+    }
+    let flip_v = if opts
+        .beta
+        .is_some_and(|b| (b - std::f64::consts::FRAC_PI_2).abs() < 1e-12)
+    {
+        v[v.iamax()] < 0.0
+    } else {
+        c < 0.0
+    };
+    if flip_v {
+        v = -v;
+        c = -c;
+    }
+    let beta = opts.beta.unwrap_or_else(|| c.clamp(-1.0, 1.0).acos());
+    let s = beta.sin().max(1e-9);
+    let n = rs.len() as f64;
+    let res: Vec<f64> = rs.iter().map(|r| (u.dot(&(r * v)) - c) / s).collect();
+    let rms_deg = (res.iter().map(|x| x * x).sum::<f64>() / n)
+        .sqrt()
+        .to_degrees();
+    let diffs: f64 = res.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum();
+    let noise_deg = (diffs / (2.0 * (n - 1.0).max(1.0))).sqrt().to_degrees();
+    let other_rms_deg = (other.cost / n).sqrt().to_degrees() / s;
+    // Ranges: the child's axis seen from the parent turns about u, and the
+    // parent's axis seen from the child turns about v.
+    let w_ref = mean * v;
+    let z_ref = mean.transpose() * u;
+    let parent_range_deg = percentile_range_deg(
+        rs.iter()
+            .map(|r| angle_about(&u, &(r * v), &w_ref))
+            .collect(),
+    );
+    let child_range_deg = percentile_range_deg(
+        rs.iter()
+            .map(|r| angle_about(&v, &(r.transpose() * u), &z_ref))
+            .collect(),
+    );
+    Ok(TwoAxisFit {
+        parent_axis: Unit::new_normalize(u),
+        child_axis: Unit::new_normalize(v),
+        beta,
+        parent_is_first: first,
+        rms_deg,
+        noise_deg,
+        other_rms_deg,
+        parent_range_deg,
+        child_range_deg,
+        frames_used: rs.len(),
+        iterations,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn rotations(
+        u: &Unit<Vector3<f64>>,
+        v: &Unit<Vector3<f64>>,
+        offset: &UnitQuaternion<f64>,
+        noise_rad: f64,
+    ) -> Vec<Option<UnitQuaternion<f64>>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        (0..1500)
+            .map(|k| {
+                let t = k as f64 / 1500.0 * std::f64::consts::TAU;
+                let phi = 0.8 * (2.0 * t).sin() + 0.3 * (3.0 * t).cos();
+                let theta = 0.5 * t.sin() - 0.3 * (5.0 * t).sin();
+                let noise = Vector3::from_fn(|_, _| noise_rad * (2.0 * rng.random::<f64>() - 1.0));
+                Some(
+                    UnitQuaternion::from_scaled_axis(noise)
+                        * UnitQuaternion::from_axis_angle(u, phi)
+                        * *offset
+                        * UnitQuaternion::from_axis_angle(v, theta),
+                )
+            })
+            .collect()
+    }
+
+    fn angle(a: &Unit<Vector3<f64>>, b: &Unit<Vector3<f64>>) -> f64 {
+        a.dot(b).abs().min(1.0).acos().to_degrees()
+    }
+
+    #[test]
+    fn exact_rotations_give_both_axes_exactly() {
+        let u = Unit::new_normalize(Vector3::new(0.2, 0.1, 1.0));
+        let offset = UnitQuaternion::from_euler_angles(0.3, -0.2, 0.7);
+        // v in the child, perpendicular to u at rest.
+        let v_rest = Unit::new_normalize(u.cross(&Vector3::new(1.0, 0.3, 0.0)));
+        let v = Unit::new_normalize(offset.inverse() * v_rest.into_inner());
+        let fit =
+            fit_two_axis(&rotations(&u, &v, &offset, 0.0), &TwoAxisOptions::default()).unwrap();
+        assert!(angle(&fit.parent_axis, &u) < 1e-6, "{fit:?}");
+        assert!(angle(&fit.child_axis, &v) < 1e-6, "{fit:?}");
+        assert!(fit.rms_deg < 1e-6);
+        assert!(
+            fit.other_rms_deg > 1.0,
+            "the swapped roles must fit worse: {fit:?}"
+        );
+    }
+
+    #[test]
+    fn a_free_beta_recovers_non_orthogonal_axes() {
+        let u = Unit::new_normalize(Vector3::new(0.0, 0.0, 1.0));
+        let offset = UnitQuaternion::from_euler_angles(0.1, 0.4, -0.3);
+        let tilt = 70f64.to_radians();
+        let v_rest = Unit::new_normalize(Vector3::new(tilt.sin(), 0.0, tilt.cos()));
+        let v = Unit::new_normalize(offset.inverse() * v_rest.into_inner());
+        let rs = rotations(&u, &v, &offset, 0.0);
+        let fit = fit_two_axis(&rs, &TwoAxisOptions { beta: None }).unwrap();
+        assert!(
+            (fit.beta.to_degrees() - 70.0).abs() < 1e-5,
+            "{}",
+            fit.beta.to_degrees()
+        );
+        assert!(angle(&fit.parent_axis, &u) < 1e-5);
+        assert!(angle(&fit.child_axis, &v) < 1e-5);
+        // Held at 90 deg, the same data leave a residual the noise cannot explain.
+        let held = fit_two_axis(&rs, &TwoAxisOptions::default()).unwrap();
+        assert!(held.rms_deg > 10.0 * held.noise_deg.max(1e-9), "{held:?}");
+    }
+
+    #[test]
+    fn noise_leaves_the_axes_close_and_the_residual_white() {
+        let u = Unit::new_normalize(Vector3::new(1.0, 0.0, 0.2));
+        let offset = UnitQuaternion::from_euler_angles(-0.5, 0.2, 0.1);
+        let v_rest = Unit::new_normalize(u.cross(&Vector3::y()));
+        let v = Unit::new_normalize(offset.inverse() * v_rest.into_inner());
+        let fit = fit_two_axis(
+            &rotations(&u, &v, &offset, 1f64.to_radians()),
+            &TwoAxisOptions::default(),
+        )
+        .unwrap();
+        // 1 deg per component (sd 0.58 deg) over 1500 frames: the tilt of both
+        // axes towards each other is fixed only by the second-order terms of the
+        // motion, σ/√Σ(cos φ − cos θ)² ≈ 0.15 deg here; 0.5 deg is three of it.
+        assert!(angle(&fit.parent_axis, &u) < 0.5, "{fit:?}");
+        assert!(angle(&fit.child_axis, &v) < 0.5, "{fit:?}");
+        assert!(fit.rms_deg < 1.5 * fit.noise_deg, "{fit:?}");
+    }
+
+    #[test]
+    fn a_hinge_is_refused_with_its_ranges() {
+        let v = Unit::new_normalize(Vector3::new(0.0, 1.0, 0.0));
+        let rs: Vec<_> = (0..100)
+            .map(|k| Some(UnitQuaternion::from_axis_angle(&v, k as f64 / 100.0)))
+            .collect();
+        let e = fit_two_axis(&rs, &TwoAxisOptions::default()).unwrap_err();
+        assert_eq!(e.kind(), FitErrorKind::IllPosed);
+        assert!(e.message().contains("did not move"), "{e}");
+        let few = fit_two_axis(&rs[..5], &TwoAxisOptions::default()).unwrap_err();
+        assert_eq!(few.kind(), FitErrorKind::TooFewFrames);
+    }
+}
