@@ -4,7 +4,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate_full};
+use handkin::calibrate::{
+    CalMethod, CalibrationOptions, HingeAxes, WristAbduction, calibrate_full,
+};
 use handkin::gate::Targets;
 use handkin::model::{ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
@@ -46,6 +48,18 @@ pub struct CalibrateArgs {
     /// Write a self-contained HTML report here: a 3D view, per-joint tables and residual plots.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// Fit the angle between the thumb TM's two axes instead of holding it at 90 deg
+    /// (the TM's axes are not orthogonal: Hollister et al. 1992).
+    #[arg(long)]
+    pub free_tm_angle: bool,
+    /// The wrist's abduction axis: `fitted` (the two-axis fit's second axis) or
+    /// `paper` (across the line from the wrist centre to the index MCP centre).
+    #[arg(long, default_value = "fitted")]
+    pub wrist_abduction: WristAbduction,
+    /// The PIP and thumb MCP axes' directions: `rotations` (from the two
+    /// segments' relative rotations) or `markers` (the method's free fit, as the paper).
+    #[arg(long, default_value = "rotations")]
+    pub hinge_axes: HingeAxes,
 }
 
 /// Arguments of `handkin protocol`.
@@ -133,6 +147,9 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
             center_mm: a.target_center_mm,
             axis_deg: a.target_axis_deg,
         },
+        free_tm_angle: a.free_tm_angle,
+        wrist_abduction: a.wrist_abduction,
+        hinge_axes: a.hinge_axes,
     };
     let cal = calibrate_full(&data, &protocol, &opts)
         .with_context(|| format!("handkin calibrate {}", a.file.display()))?;

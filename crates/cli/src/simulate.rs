@@ -10,7 +10,12 @@
 //! - `angles.csv`: the true joint angles of every frame, degrees.
 //!
 //! The hand, its motion and the noise are described in
-//! [`handkin::virtual_hand`].
+//! [`handkin::virtual_hand`]. `--motion` picks the articulated motion:
+//! `phased` (the default, [`HandMotion::standard`]: the paper's phases, one
+//! degree of freedom at a time) or `coupled` ([`HandMotion::coupled`] seeded
+//! with `--seed`: every degree of freedom moving through the whole trial in
+//! overlapping excursions). `--subject SEED` simulates
+//! [`VirtualHand::subject`] instead of the adult male hand.
 
 use std::path::PathBuf;
 
@@ -18,7 +23,7 @@ use anyhow::Context as _;
 use handkin::model::Side;
 use handkin::protocol::Protocol;
 use handkin::sim::NoiseModel;
-use handkin::virtual_hand::{self, SimOptions, VirtualHand};
+use handkin::virtual_hand::{self, HandMotion, SimOptions, VirtualHand};
 
 /// Arguments of `handkin simulate`.
 #[derive(Debug, clap::Args)]
@@ -26,9 +31,19 @@ pub struct SimulateArgs {
     /// Directory for trial.trc, truth.json and angles.csv (created if missing).
     #[arg(long)]
     pub out: PathBuf,
-    /// Seed of the random noise: the same seed gives the same files.
+    /// Seed of the random noise (and of the coupled motion): the same seed gives the same files.
     #[arg(long, default_value_t = virtual_hand::DEFAULT_SEED)]
     pub seed: u64,
+    /// The articulated motion: phased (the paper's phases, one degree of freedom at a time) or
+    /// coupled (every degree of freedom moving through the whole trial in overlapping
+    /// excursions, with the wrist's dart-thrower coupling and the DIPs following the PIPs;
+    /// drawn from --seed).
+    #[arg(long, default_value = "phased", value_parser = parse_motion)]
+    pub motion: MotionKind,
+    /// Simulate a varied subject drawn from this seed (hand size, joint axes, marker placement,
+    /// 2-DoF conventions, TM axes angle) instead of the adult male hand.
+    #[arg(long, value_name = "SEED")]
+    pub subject: Option<u64>,
     /// Random noise amplitude on every marker coordinate, mm.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub noise: f64,
@@ -47,6 +62,32 @@ pub struct SimulateArgs {
     /// Sampling rate, Hz.
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
+}
+
+/// The articulated motion of `handkin simulate --motion`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotionKind {
+    /// [`HandMotion::standard`]: the paper's phases (the default).
+    Phased,
+    /// [`HandMotion::coupled`], seeded with `--seed`.
+    Coupled,
+}
+
+impl MotionKind {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Phased => "phased",
+            Self::Coupled => "coupled",
+        }
+    }
+}
+
+fn parse_motion(s: &str) -> Result<MotionKind, String> {
+    match s.to_ascii_lowercase().as_str() {
+        "phased" => Ok(MotionKind::Phased),
+        "coupled" => Ok(MotionKind::Coupled),
+        _ => Err(format!("unknown motion {s:?} (expected phased or coupled)")),
+    }
 }
 
 fn parse_side(s: &str) -> Result<Side, String> {
@@ -87,7 +128,10 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     if !(args.rate.is_finite() && args.rate > 0.0) {
         anyhow::bail!("--rate must be a positive number of Hz, not {}", args.rate);
     }
-    let mut hand = VirtualHand::adult_male_right();
+    let mut hand = match args.subject {
+        Some(seed) => VirtualHand::subject(seed),
+        None => VirtualHand::adult_male_right(),
+    };
     if args.side == Side::Left {
         hand = hand.mirrored();
     }
@@ -99,7 +143,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         noise_model: args.noise_model,
         artifact_mm: args.artifact,
         seed: args.seed,
-        ..SimOptions::default()
+        motion: match args.motion {
+            MotionKind::Phased => HandMotion::standard(),
+            MotionKind::Coupled => HandMotion::coupled(args.seed),
+        },
+    };
+    let subject = match args.subject {
+        Some(seed) => format!("subject {seed}, {:.1} mm long", hand.hand_length_mm),
+        None => "adult male".to_string(),
     };
     let trial = virtual_hand::simulate(&hand, &opts, &protocol)?;
 
@@ -111,12 +162,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
 
     handkin::io::write_trc(&trial.markers, &trc)?;
     println!(
-        "wrote {}: {} markers, {} frames at {} Hz ({} hand; noise {} mm {}, dorsum artefact {} mm, seed {})",
+        "wrote {}: {} markers, {} frames at {} Hz ({} hand, {}; {} motion; noise {} mm {}, dorsum artefact {} mm, seed {})",
         trc.display(),
         trial.markers.n_markers(),
         trial.markers.n_frames(),
         args.rate,
         side_name(args.side),
+        subject,
+        args.motion.name(),
         args.noise,
         args.noise_model,
         args.artifact,

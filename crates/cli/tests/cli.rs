@@ -576,9 +576,11 @@ fn export_markers_adds_the_joint_centres_and_axes_to_the_trial() {
             .map(|x| x.as_f64().unwrap())
             .collect();
         let d = ((p.x - c[0]).powi(2) + (p.y - c[1]).powi(2) + (p.z - c[2]).powi(2)).sqrt();
-        // TRC keeps 6 decimals, C3D stores f32 (about 6e-5 mm near 1000 mm).
+        // The model's lab centre is at its reference pose, fitted over the
+        // first 0.25 s; the exported marker follows frame 0's own pose, which
+        // carries that frame's noise (1 mm uniform: 0.29 mm SD per coordinate).
         assert!(
-            d < tol,
+            d < 1.0,
             "{ext}: wrist_CoR at frame 0 is {d} mm from the model's centre"
         );
         let plus = data.trajectory(data.marker_index("index_pip_FLEX+").unwrap())[5].unwrap();

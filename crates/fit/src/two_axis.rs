@@ -41,14 +41,37 @@ use crate::error::{FitError, FitErrorKind};
 pub struct TwoAxisOptions {
     /// The angle between the two axes, radians; `None` fits it.
     pub beta: Option<f64>,
+    /// The covariance (rad²) of the small rotation that noise adds to the
+    /// parent's frame in each frame, in the parent's frame; with
+    /// [`TwoAxisOptions::child_noise`], the expected noise term is taken out of
+    /// the cost (see the module docs). `None` for none.
+    pub parent_noise: Option<Matrix3<f64>>,
+    /// The same for the child's frame, in the child's frame.
+    pub child_noise: Option<Matrix3<f64>>,
 }
 
 impl Default for TwoAxisOptions {
     fn default() -> Self {
         Self {
             beta: Some(std::f64::consts::FRAC_PI_2),
+            parent_noise: None,
+            child_noise: None,
         }
     }
+}
+
+/// The rotation noise of a rigid fit of `markers` (positions in the segment's
+/// frame) whose every coordinate carries noise of SD `sd_mm`: to first order
+/// σ² (Σᵢ |rᵢ|² I − rᵢ rᵢᵀ)⁻¹, rᵢ the markers relative to their centroid.
+/// `None` for collinear markers.
+pub fn rotation_noise(markers: &[nalgebra::Point3<f64>], sd_mm: f64) -> Option<Matrix3<f64>> {
+    let n = markers.len().max(1) as f64;
+    let c = markers.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
+    let m = markers.iter().fold(Matrix3::zeros(), |m, p| {
+        let r = p.coords - c;
+        m + Matrix3::identity() * r.norm_squared() - r * r.transpose()
+    });
+    m.try_inverse().map(|inv| inv * sd_mm * sd_mm)
 }
 
 /// What [`fit_two_axis`] found.
@@ -133,14 +156,48 @@ fn cost(rs: &[Matrix3<f64>], u: &Vector3<f64>, v: &Vector3<f64>, c: f64) -> f64 
     rs.iter().map(|r| (u.dot(&(r * v)) - c).powi(2)).sum()
 }
 
-fn solve(rs: &[Matrix3<f64>], u0: Vector3<f64>, v0: Vector3<f64>, beta: Option<f64>) -> Solved {
+/// The rotation noise of the two frames: parent's and child's covariances.
+type Noise<'a> = Option<(&'a Matrix3<f64>, &'a Matrix3<f64>)>;
+
+/// The cost with the expected noise term taken out: Σₜ (uᵀRₜv − c)² − qₜ,
+/// qₜ = (wₜ × u)ᵀ Σₚ (wₜ × u) + (v × zₜ)ᵀ Σ꜀ (v × zₜ), wₜ = Rₜv, zₜ = Rₜᵀu.
+fn corrected_cost(
+    rs: &[Matrix3<f64>],
+    u: &Vector3<f64>,
+    v: &Vector3<f64>,
+    c: f64,
+    noise: Noise,
+) -> f64 {
+    rs.iter()
+        .map(|r| {
+            let w = r * v;
+            let base = (u.dot(&w) - c).powi(2);
+            match noise {
+                Some((sp, sc)) => {
+                    let a = w.cross(u);
+                    let b = v.cross(&(r.transpose() * u));
+                    base - a.dot(&(sp * a)) - b.dot(&(sc * b))
+                }
+                None => base,
+            }
+        })
+        .sum()
+}
+
+fn solve(
+    rs: &[Matrix3<f64>],
+    u0: Vector3<f64>,
+    v0: Vector3<f64>,
+    beta: Option<f64>,
+    noise: Noise,
+) -> Solved {
     let free = beta.is_none();
     let (mut u, mut v) = (u0.normalize(), v0.normalize());
     let mean_c = |u: &Vector3<f64>, v: &Vector3<f64>| {
         rs.iter().map(|r| u.dot(&(r * v))).sum::<f64>() / rs.len() as f64
     };
     let mut c = beta.map_or_else(|| mean_c(&u, &v), f64::cos);
-    // Alternating steps: each lowers the cost.
+    // Alternating steps on the plain cost: each lowers it; a safe start.
     for _ in 0..8 {
         let a: Vec<Vector3<f64>> = rs.iter().map(|r| r.transpose() * u).collect();
         v = best_side(&a, free, &v);
@@ -150,28 +207,40 @@ fn solve(rs: &[Matrix3<f64>], u0: Vector3<f64>, v0: Vector3<f64>, beta: Option<f
             c = mean_c(&u, &v);
         }
     }
-    // Levenberg–Marquardt on (tangent of u, tangent of v, c).
+    // Levenberg–Marquardt on (tangent of u, tangent of v, c): the Gauss–Newton
+    // curvature of the plain cost, the exact gradient of the corrected one.
     let np = if free { 5 } else { 4 };
-    let mut f = cost(rs, &u, &v, c);
+    let mut f = corrected_cost(rs, &u, &v, c, noise);
     let mut lambda = 1e-3;
     let mut iterations = 0;
-    for _ in 0..100 {
+    for _ in 0..MAX_ITERATIONS {
         iterations += 1;
         let (p1, p2) = tangent(&u);
         let (q1, q2) = tangent(&v);
         let mut jtj = Matrix5::<f64>::zeros();
-        let mut jtr = Vector5::<f64>::zeros();
+        let mut grad = Vector5::<f64>::zeros();
         for r in rs {
-            let rv = r * v;
-            let rtu = r.transpose() * u;
-            let res = u.dot(&rv) - c;
+            let w = r * v;
+            let z = r.transpose() * u;
+            let res = u.dot(&w) - c;
             let dc = if free { -1.0 } else { 0.0 };
-            let j = Vector5::new(p1.dot(&rv), p2.dot(&rv), q1.dot(&rtu), q2.dot(&rtu), dc);
+            let j = Vector5::new(p1.dot(&w), p2.dot(&w), q1.dot(&z), q2.dot(&z), dc);
             jtj += j * j.transpose();
-            jtr += j * res;
+            grad += j * res;
+            if let Some((sp, sc)) = noise {
+                // ½ ∂qₜ along each tangent direction.
+                let a = w.cross(&u);
+                let b = v.cross(&z);
+                let (spa, scb) = (sp * a, sc * b);
+                let du = |p: &Vector3<f64>| {
+                    w.cross(p).dot(&spa) + v.cross(&(r.transpose() * p)).dot(&scb)
+                };
+                let dv = |q: &Vector3<f64>| (r * q).cross(&u).dot(&spa) + q.cross(&z).dot(&scb);
+                grad -= Vector5::new(du(&p1), du(&p2), dv(&q1), dv(&q2), 0.0);
+            }
         }
         let mut improved = false;
-        for _ in 0..10 {
+        for _ in 0..12 {
             let mut a = jtj;
             for k in 0..np {
                 a[(k, k)] *= 1.0 + lambda;
@@ -181,8 +250,7 @@ fn solve(rs: &[Matrix3<f64>], u0: Vector3<f64>, v0: Vector3<f64>, beta: Option<f
                 // cos β is held: its row and column are zero; keep the system regular.
                 a[(4, 4)] = 1.0;
             }
-            let g = -jtr;
-            let Some(step) = a.cholesky().map(|ch| ch.solve(&g)) else {
+            let Some(step) = a.cholesky().map(|ch| ch.solve(&(-grad))) else {
                 lambda *= 10.0;
                 continue;
             };
@@ -193,15 +261,14 @@ fn solve(rs: &[Matrix3<f64>], u0: Vector3<f64>, v0: Vector3<f64>, beta: Option<f
             } else {
                 c
             };
-            let nf = cost(rs, &nu, &nv, nc);
+            let nf = corrected_cost(rs, &nu, &nv, nc, noise);
             if nf.is_finite() && nf <= f {
-                let small = step.norm() < 1e-12;
+                improved = step.norm() > 1e-13;
                 u = nu;
                 v = nv;
                 c = nc;
                 f = nf;
                 lambda = (lambda / 10.0).max(1e-12);
-                improved = !small;
                 break;
             }
             lambda *= 10.0;
@@ -214,10 +281,13 @@ fn solve(rs: &[Matrix3<f64>], u0: Vector3<f64>, v0: Vector3<f64>, beta: Option<f
         u,
         v,
         c,
-        cost: f,
+        cost: cost(rs, &u, &v, c),
         iterations,
     }
 }
+
+/// The most Levenberg–Marquardt iterations.
+const MAX_ITERATIONS: usize = 200;
 
 /// The rotation angle of `w`'s projection about `axis`, relative to `reference`.
 fn angle_about(axis: &Vector3<f64>, w: &Vector3<f64>, reference: &Vector3<f64>) -> f64 {
@@ -325,8 +395,13 @@ pub fn fit_two_axis(
             ),
         ));
     }
-    let a = solve(&rs, e[0], mean.transpose() * e[1], opts.beta);
-    let b = solve(&rs, e[1], mean.transpose() * e[0], opts.beta);
+    let noise = match (&opts.parent_noise, &opts.child_noise) {
+        (Some(sp), Some(sc)) => Some((sp, sc)),
+        _ => None,
+    };
+    let run = |u0: Vector3<f64>, v0: Vector3<f64>| solve(&rs, u0, v0, opts.beta, noise);
+    let a = run(e[0], mean.transpose() * e[1]);
+    let b = run(e[1], mean.transpose() * e[0]);
     let (kept, other, first) = if a.cost <= b.cost {
         (a, b, true)
     } else {
@@ -402,6 +477,59 @@ pub fn fit_two_axis(
     })
 }
 
+/// The direction of a hinge from its segments' relative rotations
+/// (`parent_from_child`, `None` where undefined), in the parent's frame: the
+/// principal direction of the rotation vectors about their mean rotation,
+/// with the noise's expected scatter (from [`TwoAxisOptions::parent_noise`]
+/// and [`TwoAxisOptions::child_noise`], when both are given) taken out first.
+///
+/// # Errors
+/// As [`fit_two_axis`] for too few or non-finite rotations.
+pub fn fit_hinge_direction(
+    parent_from_child: &[Option<UnitQuaternion<f64>>],
+    opts: &TwoAxisOptions,
+) -> Result<Unit<Vector3<f64>>, FitError> {
+    let rs: Vec<Matrix3<f64>> = parent_from_child
+        .iter()
+        .flatten()
+        .map(|q| q.to_rotation_matrix().into_inner())
+        .collect();
+    if rs.len() < MIN_ROTATIONS {
+        return Err(FitError::new(
+            FitErrorKind::TooFewFrames,
+            format!(
+                "hinge from rotations: {} frames with both segments defined, fewer than {MIN_ROTATIONS}",
+                rs.len()
+            ),
+        ));
+    }
+    if rs.iter().any(|r| r.iter().any(|x| !x.is_finite())) {
+        return Err(FitError::new(
+            FitErrorKind::NonFinite,
+            "hinge from rotations: a relative rotation is not finite",
+        ));
+    }
+    let mean = mean_rotation(&rs);
+    let omegas: Vec<Vector3<f64>> = rs
+        .iter()
+        .map(|r| nalgebra::Rotation3::from_matrix_unchecked(r * mean.transpose()).scaled_axis())
+        .collect();
+    let n = omegas.len() as f64;
+    let centre = omegas.iter().sum::<Vector3<f64>>() / n;
+    let mut scatter = omegas.iter().fold(Matrix3::zeros(), |m, w| {
+        m + (w - centre) * (w - centre).transpose()
+    });
+    if let (Some(sp), Some(sc)) = (&opts.parent_noise, &opts.child_noise) {
+        // δω ≈ −nₚ + R nc in the parent's frame (to first order).
+        for r in &rs {
+            scatter -= sp + r * sc * r.transpose();
+        }
+    }
+    let eig = SymmetricEigen::new(scatter);
+    let d = eig.eigenvectors.column(eig.eigenvalues.imax()).into_owned();
+    Ok(Unit::new_normalize(if d[d.iamax()] < 0.0 { -d } else { d }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -461,7 +589,14 @@ mod tests {
         let v_rest = Unit::new_normalize(Vector3::new(tilt.sin(), 0.0, tilt.cos()));
         let v = Unit::new_normalize(offset.inverse() * v_rest.into_inner());
         let rs = rotations(&u, &v, &offset, 0.0);
-        let fit = fit_two_axis(&rs, &TwoAxisOptions { beta: None }).unwrap();
+        let fit = fit_two_axis(
+            &rs,
+            &TwoAxisOptions {
+                beta: None,
+                ..TwoAxisOptions::default()
+            },
+        )
+        .unwrap();
         assert!(
             (fit.beta.to_degrees() - 70.0).abs() < 1e-5,
             "{}",

@@ -61,8 +61,8 @@ use std::str::FromStr;
 
 use handkin_fit::{
     AxisFit, AxisMethod, AxisOptions, CenterFit, CenterMethod, CenterOptions, DEFAULT_SEED,
-    EsOptions, SegmentFrames, Trajectories, express_in_segment, fit_axis, fit_center, fit_rigid,
-    track_segment,
+    EsOptions, SegmentFrames, Trajectories, TwoAxisFit, TwoAxisOptions, express_in_segment,
+    fit_axis, fit_center, fit_rigid, fit_two_axis, track_segment,
 };
 use handkin_io::MarkerData;
 use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
@@ -156,6 +156,13 @@ pub struct CalibrationOptions {
     pub bootstrap: usize,
     /// The targets of the range-of-motion gate ([`crate::gate`]).
     pub targets: Targets,
+    /// Fit the angle between the thumb TM's two axes instead of holding it at 90°
+    /// (the TM's axes are not orthogonal: Hollister et al. 1992).
+    pub free_tm_angle: bool,
+    /// Where the wrist's abduction axis comes from.
+    pub wrist_abduction: WristAbduction,
+    /// Where the PIP and thumb MCP axes' directions come from.
+    pub hinge_axes: HingeAxes,
 }
 
 impl Default for CalibrationOptions {
@@ -165,6 +172,9 @@ impl Default for CalibrationOptions {
             seed: DEFAULT_SEED,
             bootstrap: 0,
             targets: Targets::default(),
+            free_tm_angle: false,
+            wrist_abduction: WristAbduction::Fitted,
+            hinge_axes: HingeAxes::Rotations,
         }
     }
 }
@@ -172,27 +182,87 @@ impl Default for CalibrationOptions {
 /// Flexion axes of one digit that differ by more than this (degrees) are reported as disagreeing.
 pub const AXES_AGREE_DEG: f64 = 15.0;
 
-/// Above this deviation (degrees) from the mean deviation a frame is not "flexion only".
-pub const FLEXION_ONLY_DEG: f64 = 3.0;
+/// Below this range (degrees) about one of a 2-DoF joint's axes, the other axis is poorly determined.
+pub const MIN_TWO_AXIS_RANGE_DEG: f64 = 10.0;
 
-/// A line in the lab.
-#[derive(Debug, Clone, Copy)]
-struct Line {
-    point: Point3<f64>,
-    dir: Unit<Vector3<f64>>,
+/// Where the direction of a hinge between two tracked segments (a finger's
+/// PIP, the thumb's MCP) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum HingeAxes {
+    /// The principal direction of the two segments' relative rotations, with
+    /// the expected noise scatter taken out; the point from the child's
+    /// markers with that direction held (the default: on the coupled virtual
+    /// hand it halves the PIP axis error and keeps the thumb MCP's, whose arc
+    /// is short, under 1 deg; DESIGN.md).
+    #[default]
+    Rotations,
+    /// The chosen method's free fit of the child's markers (the paper's).
+    Markers,
 }
 
-impl Line {
-    fn foot_of(&self, p: &Point3<f64>) -> Point3<f64> {
-        self.point + self.dir.as_ref() * self.dir.dot(&(p - self.point))
+impl HingeAxes {
+    /// Every choice.
+    pub const ALL: [HingeAxes; 2] = [Self::Rotations, Self::Markers];
+
+    /// The lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rotations => "rotations",
+            Self::Markers => "markers",
+        }
     }
 }
 
-/// What one single-joint fit gives, mapped to the lab at frame 0, with its
-/// residual series and gate check (not computed in bootstrap replicates).
+impl FromStr for HingeAxes {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| format!("unknown hinge axes {s:?} (expected rotations or markers)"))
+    }
+}
+
+/// Where the wrist's abduction axis comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum WristAbduction {
+    /// The two-axis fit's second axis (the default: it is the axis the wrist turns about).
+    #[default]
+    Fitted,
+    /// The paper's construction: across the line from the wrist centre to the
+    /// index MCP centre, perpendicular to the fitted flexion axis.
+    Paper,
+}
+
+impl WristAbduction {
+    /// Every choice.
+    pub const ALL: [WristAbduction; 2] = [Self::Fitted, Self::Paper];
+
+    /// The lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fitted => "fitted",
+            Self::Paper => "paper",
+        }
+    }
+}
+
+impl FromStr for WristAbduction {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| format!("unknown wrist abduction {s:?} (expected fitted or paper)"))
+    }
+}
+
+/// What one single-joint fit gives (a centre mapped to the lab at frame 0),
+/// with its residual series and gate check (not computed in bootstrap replicates).
 enum Out {
     Center(Point3<f64>, CenterFit, Option<Extras>),
-    Axis(Line, AxisFit, Option<Extras>),
+    Axis(AxisFit, Option<Extras>),
+    TwoAxis(TwoAxisFit),
 }
 
 impl Out {
@@ -204,18 +274,26 @@ impl Out {
                 (c, f)
             }
             // The jobs are built in a fixed order; a centre job gives a centre.
-            Out::Axis(..) => unreachable!("a centre job gave an axis"),
+            _ => unreachable!("a centre job gave another fit"),
+        }
+    }
+
+    /// The two-axis fit.
+    fn two_axis(self) -> TwoAxisFit {
+        match self {
+            Out::TwoAxis(f) => f,
+            _ => unreachable!("a two-axis job gave another fit"),
         }
     }
 
     /// The axis, with the extras moved into `sink`.
-    fn axis(self, sink: &mut Vec<Extras>) -> (Line, AxisFit) {
+    fn axis(self, sink: &mut Vec<Extras>) -> AxisFit {
         match self {
-            Out::Axis(l, f, e) => {
+            Out::Axis(f, e) => {
                 sink.extend(e);
-                (l, f)
+                f
             }
-            Out::Center(..) => unreachable!("an axis job gave a centre"),
+            _ => unreachable!("an axis job gave another fit"),
         }
     }
 }
@@ -267,6 +345,17 @@ pub fn joint_name(j: JointId) -> String {
 enum Job<'a> {
     Center(JointId),
     Axis(JointId, Trajectories, &'a str),
+    TwoAxis(JointId),
+}
+
+/// What [`Calib::one_marker_hinge`] gives: the axis in the parent's frame.
+struct OneMarker {
+    point: Point3<f64>,
+    direction: Unit<Vector3<f64>>,
+    fit: AxisFit,
+    quality: Value,
+    warnings: Vec<String>,
+    extras: Option<Extras>,
 }
 
 struct Calib<'a> {
@@ -274,6 +363,9 @@ struct Calib<'a> {
     protocol: &'a Protocol,
     opts: &'a CalibrationOptions,
     frames: BTreeMap<SegmentId, SegmentFrames>,
+    /// Each tracked segment's reference pose (frame 0), fitted over the
+    /// reference window ([`reference_window`]).
+    pose0: BTreeMap<SegmentId, Isometry3<f64>>,
     warnings: Vec<String>,
     /// A bootstrap replicate: no residual series or gate checks.
     replicate: bool,
@@ -335,7 +427,190 @@ impl Calib<'_> {
 
     fn pose0(&self, seg: SegmentId) -> Isometry3<f64> {
         // Every tracked segment was checked to be defined at frame 0.
-        self.frames[&seg].lab_from_segment[0].unwrap_or_else(Isometry3::identity)
+        match self.pose0.get(&seg) {
+            Some(p) => *p,
+            None => self
+                .frames
+                .get(&seg)
+                .and_then(|sf| sf.lab_from_segment[0])
+                .unwrap_or_else(Isometry3::identity),
+        }
+    }
+
+    /// The frames of the reference window.
+    fn window(&self) -> usize {
+        reference_window(self.data.rate_hz, self.data.n_frames())
+    }
+
+    /// The angle between the two axes of a 2-DoF joint, `None` to fit it.
+    fn beta(&self, joint: JointId) -> Option<f64> {
+        (!(joint == JointId::ThumbTm && self.opts.free_tm_angle))
+            .then_some(std::f64::consts::FRAC_PI_2)
+    }
+
+    /// `p`, a point that `joint` leaves in place (its centre, or a point of its
+    /// hinge axis), from the parent's frame into the child's: the mean over
+    /// every frame where both are defined of `child_from_parent(t) · p`.
+    fn carry_point(&self, joint: JointId, p: &Point3<f64>) -> Point3<f64> {
+        let (pf, cf) = (&self.frames[&joint.parent()], &self.frames[&joint.child()]);
+        let (mut sum, mut n) = (Vector3::zeros(), 0usize);
+        for (a, b) in pf.lab_from_segment.iter().zip(&cf.lab_from_segment) {
+            if let (Some(a), Some(b)) = (a, b) {
+                sum += b.inverse_transform_point(&(a * p)).coords;
+                n += 1;
+            }
+        }
+        if n == 0 {
+            let rel = self.pose0(joint.child()).inverse() * self.pose0(joint.parent());
+            return rel * p;
+        }
+        Point3::from(sum / n as f64)
+    }
+
+    /// `d`, the direction of `joint`'s hinge axis, from the parent's frame into
+    /// the child's: the mean over every frame of `child_from_parent(t) · d`.
+    fn carry_direction(&self, joint: JointId, d: &Unit<Vector3<f64>>) -> Unit<Vector3<f64>> {
+        let (pf, cf) = (&self.frames[&joint.parent()], &self.frames[&joint.child()]);
+        let mut sum = Vector3::zeros();
+        for (a, b) in pf.lab_from_segment.iter().zip(&cf.lab_from_segment) {
+            if let (Some(a), Some(b)) = (a, b) {
+                sum += b.rotation.inverse() * (a.rotation * d.into_inner());
+            }
+        }
+        if sum.norm() < 1e-12 {
+            let rel =
+                self.pose0(joint.child()).rotation.inverse() * self.pose0(joint.parent()).rotation;
+            return Unit::new_normalize(rel * d.into_inner());
+        }
+        Unit::new_normalize(sum)
+    }
+
+    /// A hinge between two tracked segments: its direction from their relative
+    /// rotations, its point from the child's markers with that direction held.
+    fn rotation_hinge(&self, joint: JointId) -> Result<AxisFit, Error> {
+        let (parent, child) = (joint.parent(), joint.child());
+        let rel = relative_rotations(&self.frames[&parent], &self.frames[&child]);
+        let d = handkin_fit::two_axis::fit_hinge_direction(
+            &rel,
+            &TwoAxisOptions {
+                beta: None,
+                parent_noise: self.rotation_noise(parent),
+                child_noise: self.rotation_noise(child),
+            },
+        )
+        .map_err(|e| Error::fit(self.source(), e))?;
+        let t = self.local(child, parent)?;
+        let (out, _) = self.refit_parallel(joint, &t, &d, "axis, direction from the rotations")?;
+        let mut fit = out.axis(&mut Vec::new());
+        fit.direction = d;
+        Ok(fit)
+    }
+
+    /// The rotation noise of a segment's tracked frame, in its frame (rad²),
+    /// from its template and the σ of its markers about it.
+    fn rotation_noise(&self, seg: SegmentId) -> Option<nalgebra::Matrix3<f64>> {
+        let sf = self.frames.get(&seg)?;
+        let sd = segment_noise_sd(sf);
+        if !sd.is_finite() {
+            return None;
+        }
+        handkin_fit::two_axis::rotation_noise(&sf.reference, sd)
+    }
+
+    /// The two axes of a 2-DoF joint ([`fit_two_axis`]) from its segments' relative rotations.
+    fn two_axis(&self, joint: JointId) -> Result<(Out, Vec<String>), Error> {
+        let (parent, child) = (joint.parent(), joint.child());
+        let rel = relative_rotations(&self.frames[&parent], &self.frames[&child]);
+        let fit = fit_two_axis(
+            &rel,
+            &TwoAxisOptions {
+                beta: self.beta(joint),
+                parent_noise: self.rotation_noise(parent),
+                child_noise: self.rotation_noise(child),
+            },
+        )
+        .map_err(|e| {
+            Error::fit(
+                format!(
+                    "{}: {joint} axes ({child} relative to {parent})",
+                    self.source()
+                ),
+                e,
+            )
+        })?;
+        let mut warnings = Vec::new();
+        let ranges = [
+            ("parent", fit.parent_range_deg),
+            ("child", fit.child_range_deg),
+        ];
+        for (which, range) in ranges {
+            if range < MIN_TWO_AXIS_RANGE_DEG {
+                warnings.push(format!(
+                    "{joint} axes: the rotation about the axis fixed in the {which} spans only {range:.1} deg (below \
+                     {MIN_TWO_AXIS_RANGE_DEG} deg), so the other axis is poorly determined; move that degree of \
+                     freedom further"
+                ));
+            }
+        }
+        Ok((Out::TwoAxis(fit), warnings))
+    }
+
+    /// A one-marker hinge (DIP, thumb IP): its axis parallel to the proximal
+    /// hinge's, `prior` (in this joint's parent frame, carried by all frames),
+    /// with only its point fitted; fitted freely only where the marker's arc
+    /// fixes its plane ([`FREE_ARC_MIN`]) and agrees with the prior within
+    /// [`AXES_AGREE_DEG`].
+    fn one_marker_hinge(
+        &self,
+        joint: JointId,
+        prior: &Unit<Vector3<f64>>,
+        proximal: &str,
+    ) -> Result<OneMarker, Error> {
+        let t = self.local(joint.child(), joint.parent())?;
+        let conditioning = arc_conditioning(&t);
+        let mut warnings = Vec::new();
+        if conditioning >= FREE_ARC_MIN {
+            let (out, w) = self.axis(joint, &t, "axis")?;
+            let mut sink = Vec::new();
+            let fit = out.axis(&mut sink);
+            let apart = fit.direction.dot(prior).abs().min(1.0).acos().to_degrees();
+            if apart <= AXES_AGREE_DEG {
+                return Ok(OneMarker {
+                    point: fit.point,
+                    direction: fit.direction,
+                    fit,
+                    quality: json!({
+                        "axis": "fitted freely: the marker's arc fixes its plane",
+                        "arc_conditioning": conditioning,
+                        "free_fit_min_conditioning": FREE_ARC_MIN,
+                        "apart_from_prior_deg": apart,
+                    }),
+                    warnings: w,
+                    extras: sink.pop(),
+                });
+            }
+            warnings.push(format!(
+                "{joint} axis: its free fit lies {apart:.1} deg from the {proximal} axis (above {AXES_AGREE_DEG} deg), \
+                 so it was held parallel to the {proximal} axis (the planar digit)"
+            ));
+        }
+        let what = format!("axis, parallel to the {proximal} axis");
+        let (out, w) = self.refit_parallel(joint, &t, prior, &what)?;
+        warnings.extend(w);
+        let mut sink = Vec::new();
+        let fit = out.axis(&mut sink);
+        Ok(OneMarker {
+            point: fit.point,
+            direction: *prior,
+            fit,
+            quality: json!({
+                "axis": format!("parallel to the {proximal} axis (the planar digit); only its point fitted"),
+                "arc_conditioning": conditioning,
+                "free_fit_min_conditioning": FREE_ARC_MIN,
+            }),
+            warnings,
+            extras: sink.pop(),
+        })
     }
 
     fn track(&mut self) -> Result<(), Error> {
@@ -371,6 +646,15 @@ impl Calib<'_> {
                     "segment {seg}: undefined in {undefined} of {} frames (fewer than three markers); those frames are skipped",
                     sf.lab_from_segment.len()
                 ));
+            }
+            let window = self.window();
+            let at_start: Vec<Option<Point3<f64>>> = t
+                .samples()
+                .iter()
+                .map(|m| smoothed_at_start(m, window))
+                .collect();
+            if let Some(p) = fit_rigid(&sf.reference, &at_start) {
+                self.pose0.insert(seg, p);
             }
             self.frames.insert(seg, sf);
         }
@@ -438,11 +722,21 @@ impl Calib<'_> {
         t: &Trajectories,
         what: &str,
     ) -> Result<(Out, Vec<String>), Error> {
+        self.axis_with(joint, t, what, self.opts.method.axis())
+    }
+
+    fn axis_with(
+        &self,
+        joint: JointId,
+        t: &Trajectories,
+        what: &str,
+        method: AxisMethod,
+    ) -> Result<(Out, Vec<String>), Error> {
         let mut warnings = Vec::new();
         let parent = joint.parent();
         let key = (joint, what.to_string());
         let opts = AxisOptions {
-            method: self.opts.method.axis(),
+            method,
             es: self.es(joint),
             start: self.starts.and_then(|s| s.get(&key).copied()),
             ..AxisOptions::default()
@@ -479,26 +773,21 @@ impl Calib<'_> {
         if let Ok(mut r) = self.record.lock() {
             r.insert(key, (fit.point, fit.direction));
         }
-        let pose = self.pose0(parent);
-        let line = Line {
-            point: pose * fit.point,
-            dir: Unit::new_normalize(pose.rotation * fit.direction.into_inner()),
-        };
         let extras = (!self.replicate).then(|| self.axis_extras(joint, t, &fit, what));
-        Ok((Out::Axis(line, fit, extras), warnings))
+        Ok((Out::Axis(fit, extras), warnings))
     }
 
-    /// Refits a one-marker hinge with its axis held parallel to `dir` (lab, frame 0):
-    /// the marker's samples, in the parent's frame, are projected onto the plane
-    /// normal to that direction, so that the fit has only the point to find.
+    /// Fits a hinge with its axis held parallel to `d` (the parent's frame): the
+    /// child's samples `t`, in the parent's frame, are projected onto the plane
+    /// normal to that direction, so that the fit has only the point to find
+    /// (by the geometric fit, whatever the method).
     fn refit_parallel(
         &self,
         joint: JointId,
-        dir: &Unit<Vector3<f64>>,
+        t: &Trajectories,
+        d: &Unit<Vector3<f64>>,
         what: &str,
-    ) -> Result<((Line, AxisFit), Vec<String>), Error> {
-        let t = self.local(joint.child(), joint.parent())?;
-        let d = self.pose0(joint.parent()).rotation.inverse() * dir.into_inner();
+    ) -> Result<(Out, Vec<String>), Error> {
         let present: Vec<f64> = t
             .samples()
             .iter()
@@ -512,15 +801,17 @@ impl Calib<'_> {
             .iter()
             .map(|s| {
                 s.iter()
-                    .map(|p| p.map(|p| p - d * (d.dot(&p.coords) - mean_h)))
+                    .map(|p| p.map(|p| p - d.into_inner() * (d.dot(&p.coords) - mean_h)))
                     .collect()
             })
             .collect();
         let flat = Trajectories::new(t.labels().to_vec(), samples)
             .map_err(|e| Error::fit(self.source(), e))?;
-        let (out, w) = self.axis(joint, &flat, what)?;
-        // The free fit's residuals and gate check stand for the joint.
-        Ok((out.axis(&mut Vec::new()), w))
+        // With the direction given, what is left is a circle's centre in a
+        // plane, for which the geometric fit is the least-squares answer; the
+        // closed form and ESM are axis fits (direction and point) and gain
+        // nothing here (ESM's point came out 2x worse on one-marker arcs).
+        self.axis_with(joint, &flat, what, AxisMethod::Geometric)
     }
 
     /// The residual series and gate check of a centre fit (in the parent's frame).
@@ -624,19 +915,23 @@ impl Calib<'_> {
             let pose = self.pose0(seg);
             return sf.reference.iter().map(|p| pose * p).collect();
         }
+        let window = self.window();
         self.protocol
             .labels(seg)
             .iter()
             .filter_map(|l| self.data.marker_index(l))
-            .filter_map(|i| self.data.trajectory(i).first().copied().flatten())
+            .filter_map(|i| smoothed_at_start(self.data.trajectory(i), window))
             .collect()
     }
 }
 
-/// The rotation vectors of the child relative to the parent, from the first
-/// frame where both are defined, in the parent's frame.
-fn relative_rotations(parent: &SegmentFrames, child: &SegmentFrames) -> Vec<Option<Vector3<f64>>> {
-    let rel: Vec<Option<UnitQuaternion<f64>>> = parent
+/// The child's rotation relative to the parent, `parent_from_child`, in every
+/// frame where both segments are defined.
+fn relative_rotations(
+    parent: &SegmentFrames,
+    child: &SegmentFrames,
+) -> Vec<Option<UnitQuaternion<f64>>> {
+    parent
         .lab_from_segment
         .iter()
         .zip(&child.lab_from_segment)
@@ -644,12 +939,24 @@ fn relative_rotations(parent: &SegmentFrames, child: &SegmentFrames) -> Vec<Opti
             (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
             _ => None,
         })
+        .collect()
+}
+
+/// The rotation vectors of the child relative to the parent, about the mean
+/// of all the frames' relative rotations (never one frame's), in the parent's frame.
+fn rotation_vectors(parent: &SegmentFrames, child: &SegmentFrames) -> Vec<Option<Vector3<f64>>> {
+    let rel = relative_rotations(parent, child);
+    let mats: Vec<nalgebra::Matrix3<f64>> = rel
+        .iter()
+        .flatten()
+        .map(|q| q.to_rotation_matrix().into_inner())
         .collect();
-    let Some(r0) = rel.iter().flatten().next().copied() else {
+    if mats.is_empty() {
         return vec![None; rel.len()];
-    };
+    }
+    let mean = UnitQuaternion::from_matrix(&handkin_fit::two_axis::mean_rotation(&mats));
     rel.iter()
-        .map(|r| r.map(|r| (r * r0.inverse()).scaled_axis()))
+        .map(|r| r.map(|r| (r * mean.inverse()).scaled_axis()))
         .collect()
 }
 
@@ -673,7 +980,7 @@ fn rotation_ranges(
     parent: &SegmentFrames,
     child: &SegmentFrames,
 ) -> Option<(Vector3<f64>, Vector3<f64>, f64, f64)> {
-    let omegas = relative_rotations(parent, child);
+    let omegas = rotation_vectors(parent, child);
     if omegas.iter().flatten().count() < 2 {
         return None;
     }
@@ -687,60 +994,126 @@ fn rotation_ranges(
     Some((e1, e2, range(&e1), range(&e2)))
 }
 
-/// The frames of a 2-DoF joint's motion that are flexion without deviation,
-/// found from the relative rotations alone.
-///
-/// The rotation of the child relative to the parent, from the reference
-/// frame, is taken as a rotation vector in every frame. Their principal
-/// directions give the flexion (largest spread) and deviation (second)
-/// directions. Frames whose deviation component is within [`FLEXION_ONLY_DEG`]
-/// of its median are candidates; of those, the ones within three robust
-/// standard deviations (1.4826 × their median absolute deviation) are flexion only. Returns the mask and
-/// the principal flexion direction (in the parent's frame).
-pub fn flexion_frames(
-    parent: &SegmentFrames,
-    child: &SegmentFrames,
-) -> (Vec<bool>, Option<Vector3<f64>>) {
-    let omegas = relative_rotations(parent, child);
-    if omegas.iter().all(Option::is_none) {
-        return (vec![false; omegas.len()], None);
-    }
-    let [e1, e2, _] = principal_rotation_directions(&omegas);
-    let mut dev: Vec<f64> = omegas.iter().flatten().map(|w| w.dot(&e2)).collect();
-    dev.sort_by(f64::total_cmp);
-    let median = dev.get(dev.len() / 2).copied().unwrap_or(0.0);
-    // Within FLEXION_ONLY_DEG of the median are the candidates; their own robust
-    // spread (1.4826 × median absolute deviation) is the noise of the rotation
-    // estimates, and three of it is the final tolerance, so that noise-free
-    // data keep only the frames with no deviation at all.
-    let wide = FLEXION_ONLY_DEG.to_radians();
-    let mut near: Vec<f64> = dev
-        .iter()
-        .map(|d| (d - median).abs())
-        .filter(|d| *d <= wide)
+/// How far a hinge's relative rotations leave its axis: the RMS of the
+/// rotation vectors' component across the axis `a` (parent's frame), and that
+/// component's frame-to-frame noise (RMS of first differences over √2), degrees.
+fn hinge_misfit(parent: &SegmentFrames, child: &SegmentFrames, a: &Vector3<f64>) -> (f64, f64) {
+    let across: Vec<Vector3<f64>> = rotation_vectors(parent, child)
+        .into_iter()
+        .flatten()
+        .map(|w| w - a * a.dot(&w))
         .collect();
-    near.sort_by(f64::total_cmp);
-    let mad = near.get(near.len() / 2).copied().unwrap_or(0.0);
-    let tol = (3.0 * 1.4826 * mad).clamp(1e-9, wide);
-    let mask = omegas
+    let n = across.len().max(2) as f64;
+    let mean = across.iter().sum::<Vector3<f64>>() / n;
+    let rms = (across
         .iter()
-        .map(|w| w.is_some_and(|w| (w.dot(&e2) - median).abs() <= tol))
-        .collect();
-    (mask, Some(e1))
+        .map(|w| (w - mean).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let diffs: f64 = across
+        .windows(2)
+        .map(|w| (w[1] - w[0]).norm_squared())
+        .sum();
+    let noise = (diffs / (2.0 * (n - 1.0))).sqrt();
+    (rms.to_degrees(), noise.to_degrees())
 }
 
-fn mask_frames(t: &Trajectories, keep: &[bool]) -> Result<Trajectories, handkin_fit::FitError> {
-    let samples = t
-        .samples()
+/// A model (hinge or two axes) whose residual is this many times its
+/// frame-to-frame noise, and above [`MISFIT_MIN_DEG`], does not explain the motion.
+pub const MISFIT_RATIO: f64 = 3.0;
+
+/// The smallest residual (degrees) that [`MISFIT_RATIO`] can flag.
+pub const MISFIT_MIN_DEG: f64 = 1.0;
+
+/// A one-marker hinge is fitted freely only where its marker's arc fixes its
+/// plane: λ₂/λ₃ of the marker's scatter at least this (else the planar-digit prior).
+pub const FREE_ARC_MIN: f64 = 10.0;
+
+/// λ₂/λ₃ of the scatter of one marker's samples: how well its arc fixes a plane.
+fn arc_conditioning(t: &Trajectories) -> f64 {
+    let pts: Vec<Point3<f64>> = t.samples().iter().flatten().flatten().copied().collect();
+    if pts.len() < 3 {
+        return 0.0;
+    }
+    let c = centroid(&pts);
+    let s = pts.iter().fold(nalgebra::Matrix3::zeros(), |s, p| {
+        s + (p - c) * (p - c).transpose()
+    });
+    let mut ev: Vec<f64> = nalgebra::SymmetricEigen::new(s)
+        .eigenvalues
         .iter()
-        .map(|s| {
-            s.iter()
-                .zip(keep)
-                .map(|(p, k)| if *k { *p } else { None })
-                .collect()
-        })
+        .copied()
         .collect();
-    Trajectories::new(t.labels().to_vec(), samples)
+    ev.sort_by(|a, b| b.total_cmp(a));
+    if ev[2] <= 0.0 {
+        return f64::INFINITY;
+    }
+    ev[1] / ev[2]
+}
+
+/// The length of the window at the start of the trial over which the
+/// reference pose is fitted, s.
+pub const REFERENCE_WINDOW_S: f64 = 0.25;
+
+/// The fewest frames of that window.
+pub const REFERENCE_WINDOW_MIN: usize = 7;
+
+/// The frames of the reference window of a trial of `n` frames at `rate_hz`.
+fn reference_window(rate_hz: f64, n: usize) -> usize {
+    let w = if rate_hz.is_finite() && rate_hz > 0.0 {
+        (REFERENCE_WINDOW_S * rate_hz).round() as usize
+    } else {
+        REFERENCE_WINDOW_MIN
+    };
+    w.max(REFERENCE_WINDOW_MIN).min(n)
+}
+
+/// Weights `w` over the frames `ks` such that Σ wᵢ yᵢ is the value at frame 0
+/// of the least-squares quadratic in time through the samples yᵢ (a linear
+/// smoother); `None` with fewer than four frames.
+fn endpoint_weights(ks: &[usize]) -> Option<Vec<f64>> {
+    if ks.len() < 4 {
+        return None;
+    }
+    let basis = |k: usize| {
+        let x = k as f64;
+        nalgebra::Vector3::new(1.0, x, x * x)
+    };
+    let m = ks.iter().fold(nalgebra::Matrix3::zeros(), |m, &k| {
+        m + basis(k) * basis(k).transpose()
+    });
+    let inv = m.try_inverse()?;
+    // value at 0 = e₀ᵀ M⁻¹ Σ b(k) y_k.
+    let row = inv.row(0).into_owned();
+    Some(ks.iter().map(|&k| (row * basis(k))[0]).collect())
+}
+
+/// A marker's position at frame 0 from its samples over the first `window`
+/// frames (the quadratic of [`endpoint_weights`]), or its frame-0 sample
+/// when too few are present.
+fn smoothed_at_start(samples: &[Option<Point3<f64>>], window: usize) -> Option<Point3<f64>> {
+    let ks: Vec<usize> = (0..window.min(samples.len()))
+        .filter(|&k| samples[k].is_some())
+        .collect();
+    match endpoint_weights(&ks) {
+        Some(w) => {
+            let v = ks
+                .iter()
+                .zip(&w)
+                .filter_map(|(&k, wk)| samples[k].map(|p| p.coords * *wk))
+                .sum::<Vector3<f64>>();
+            Some(Point3::from(v))
+        }
+        None => samples.first().copied().flatten(),
+    }
+}
+
+/// The variance of [`smoothed_at_start`] over a full window, as a fraction of
+/// one sample's: Σ wᵢ².
+fn window_variance_factor(window: usize) -> f64 {
+    let ks: Vec<usize> = (0..window).collect();
+    endpoint_weights(&ks).map_or(1.0, |w| w.iter().map(|x| x * x).sum())
 }
 
 /// Orients a flexion axis so that positive rotation moves `distal` away from the dorsal side.
@@ -765,6 +1138,11 @@ fn centroid(ps: &[Point3<f64>]) -> Point3<f64> {
     Point3::from(ps.iter().map(|p| p.coords).sum::<Vector3<f64>>() / ps.len().max(1) as f64)
 }
 
+/// The foot of the perpendicular from `p` to the line through `point` along unit `dir`.
+fn foot(point: &Point3<f64>, dir: &Unit<Vector3<f64>>, p: &Point3<f64>) -> Point3<f64> {
+    point + dir.as_ref() * dir.dot(&(p - point))
+}
+
 /// What the chain gives for one joint, in the lab at frame 0.
 struct Solved {
     center: Point3<f64>,
@@ -781,31 +1159,128 @@ struct Solution {
     extras: Vec<Extras>,
 }
 
+/// A 2-DoF joint's two fitted axes in the lab at frame 0, labelled.
+struct Labelled {
+    flexion: Unit<Vector3<f64>>,
+    abduction: Unit<Vector3<f64>>,
+    quality: Value,
+}
+
+/// Labels a two-axis fit anatomically and orients it, in the lab at frame 0.
+///
+/// The flexion axis is the one more nearly parallel to `flexion_like`, the
+/// flexion axis of the next hinge of the digit (a finger's PIP, the thumb's
+/// MCP; for the wrist, the fingers' MCP flexion axes): a digit flexes about
+/// nearly parallel axes, and its abduction axis runs dorsal–palmar, across
+/// them. The axis fixed in the child is taken at frame 0 through the
+/// reference pose, and then moved onto the cone of half-angle β about the
+/// parent's axis where the model puts it (for β = 90°, the plane normal to
+/// it): that drops the part of the reference pose's noise that the model
+/// says cannot be there. The flexion axis is oriented so that positive
+/// rotation flexes, the abduction axis along `distal × flexion` (radial on a
+/// right hand; the left hand's sign is set with the rest).
+fn label_two_axis(
+    c: &Calib,
+    joint: JointId,
+    fit: &TwoAxisFit,
+    center: &Point3<f64>,
+    distal: &Vector3<f64>,
+    flexion_like: &Vector3<f64>,
+    warnings: &mut Vec<String>,
+) -> Labelled {
+    let (parent, child) = (joint.parent(), joint.child());
+    let (p0, c0) = (c.pose0(parent), c.pose0(child));
+    let u = fit.parent_axis.into_inner();
+    let w = (p0.rotation.inverse() * c0.rotation) * fit.child_axis.into_inner();
+    let across = w - u * u.dot(&w);
+    let w = if across.norm() > 1e-12 {
+        u * fit.beta.cos() + across.normalize() * fit.beta.sin()
+    } else {
+        w
+    };
+    let in_parent = Unit::new_normalize(p0.rotation * u);
+    let in_child = Unit::new_normalize(p0.rotation * w);
+    let dorsal = orthogonal(&(centroid(&c.markers0(child)) - center), distal);
+    let reference = flexion_like.normalize();
+    let (cp, cc) = (
+        in_parent.dot(&reference).abs(),
+        in_child.dot(&reference).abs(),
+    );
+    let parent_is_abduction = cc >= cp;
+    let (flex, abd) = if parent_is_abduction {
+        (in_child, in_parent)
+    } else {
+        (in_parent, in_child)
+    };
+    if (cp - cc).abs() < 0.3 {
+        warnings.push(format!(
+            "{joint} axes: both fitted axes lie about as near the next hinge's flexion axis (|cos| {cp:.2} and \
+             {cc:.2}), so which is flexion and which abduction is uncertain; check the joint's axes in the report"
+        ));
+    }
+    let flexion = orient_flexion(flex, distal, &dorsal);
+    let along = distal.cross(&flexion);
+    let abduction = if abd.dot(&along) < 0.0 { -abd } else { abd };
+    let fixed = if parent_is_abduction {
+        "abduction"
+    } else {
+        "flexion"
+    };
+    if fit.rms_deg > MISFIT_RATIO * fit.noise_deg && fit.rms_deg > MISFIT_MIN_DEG {
+        warnings.push(format!(
+            "{joint} axes: two fixed axes leave {:.2} deg RMS of the motion unexplained, {:.1} times the {:.2} deg \
+             noise of the rotations: the joint moves in a way neither a hinge nor two fixed axes explain (skin \
+             artefact, a marker that slid, or a joint whose axes move)",
+            fit.rms_deg,
+            fit.rms_deg / fit.noise_deg.max(1e-12),
+            fit.noise_deg
+        ));
+    }
+    let quality = json!({
+        "fit": "two axes",
+        "kind": "two-axis",
+        "fixed_in_parent": fixed,
+        "beta_deg": fit.beta.to_degrees(),
+        "beta": if c.beta(joint).is_some() { "held" } else { "fitted" },
+        "rms_deg": fit.rms_deg,
+        "noise_deg": fit.noise_deg,
+        "swapped_rms_deg": fit.other_rms_deg,
+        "parent_axis_range_deg": fit.parent_range_deg,
+        "child_axis_range_deg": fit.child_range_deg,
+        "frames_used": fit.frames_used,
+        "flexion_reference_cos_parent_child": [cp, cc],
+    });
+    Labelled {
+        flexion,
+        abduction,
+        quality,
+    }
+}
+
 /// The fits and the chain (Fig. 6) on the tracked segments of `c`.
+///
+/// Every point and direction is fitted in its joint's parent frame; one that
+/// must cross a joint (an MCP centre into the proximal phalanx, a PIP axis into
+/// the middle phalanx) is carried by the mean over all frames of the relative
+/// pose ([`Calib::carry_point`], [`Calib::carry_direction`]), which a joint's
+/// fixed points and axis do not change. Only the lab values go through the
+/// reference pose.
 fn solve(c: &Calib) -> Result<Solution, Error> {
     let mut warnings: Vec<String> = Vec::new();
-    // The wrist's flexion axis is fitted over the frames of flexion without deviation.
-    let (mask, principal) = flexion_frames(
-        &c.frames[&SegmentId::Forearm],
-        &c.frames[&SegmentId::Dorsum],
-    );
-    let kept = mask.iter().filter(|k| **k).count();
-    let dorsum_local = c.local(SegmentId::Dorsum, SegmentId::Forearm)?;
-    let masked = mask_frames(&dorsum_local, &mask).map_err(|e| Error::fit(c.source(), e))?;
-
-    // Every single-joint fit is independent of the others: run them in parallel,
-    // in a fixed order, so that the model and its warnings do not depend on the threads.
-    let mut jobs = vec![Job::Center(JointId::Wrist), Job::Center(JointId::ThumbTm)];
+    // Every fit that depends on no other: in parallel, in a fixed order, so that
+    // the model and its warnings do not depend on the threads.
+    let mut jobs = vec![
+        Job::Center(JointId::Wrist),
+        Job::TwoAxis(JointId::Wrist),
+        Job::Center(JointId::ThumbTm),
+        Job::TwoAxis(JointId::ThumbTm),
+    ];
     for f in Finger::ALL {
         jobs.push(Job::Center(JointId::Mcp(f)));
+        jobs.push(Job::TwoAxis(JointId::Mcp(f)));
         jobs.push(Job::Axis(
             JointId::Pip(f),
             c.local(SegmentId::Mp(f), SegmentId::Pp(f))?,
-            "axis",
-        ));
-        jobs.push(Job::Axis(
-            JointId::Dip(f),
-            c.local(SegmentId::Dp(f), SegmentId::Mp(f))?,
             "axis",
         ));
     }
@@ -814,22 +1289,14 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
         c.local(SegmentId::ThumbPp, SegmentId::ThumbMc)?,
         "axis",
     ));
-    jobs.push(Job::Axis(
-        JointId::ThumbIp,
-        c.local(SegmentId::ThumbDp, SegmentId::ThumbPp)?,
-        "axis",
-    ));
-    jobs.push(Job::Axis(JointId::Wrist, masked, "flexion axis"));
-    let mut results: Vec<Result<(Out, Vec<String>), Error>> = jobs
+    let results: Vec<Result<(Out, Vec<String>), Error>> = jobs
         .par_iter()
         .map(|job| match job {
             Job::Center(j) => c.center(*j),
             Job::Axis(j, t, what) => c.axis(*j, t, what),
+            Job::TwoAxis(j) => c.two_axis(*j),
         })
         .collect();
-    let wrist_axis_result = results
-        .pop()
-        .unwrap_or_else(|| unreachable!("the wrist job is last"));
     let mut extras: Vec<Extras> = Vec::new();
     let mut outs = Vec::with_capacity(results.len());
     for r in results {
@@ -843,173 +1310,140 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
             .unwrap_or_else(|| unreachable!("one result per job"))
     };
     let (wrist_c, wrist_fit) = next().center(&mut extras);
+    let wrist_axes = next().two_axis();
     let (tm_c, tm_fit) = next().center(&mut extras);
+    let tm_axes = next().two_axis();
     let mut mcp = BTreeMap::new();
     let mut pip = BTreeMap::new();
-    let mut dip = BTreeMap::new();
     for f in Finger::ALL {
-        mcp.insert(f, next().center(&mut extras));
+        let centre = next().center(&mut extras);
+        let axes = next().two_axis();
+        mcp.insert(f, (centre, axes));
         pip.insert(f, next().axis(&mut extras));
-        dip.insert(f, next().axis(&mut extras));
     }
-    let (tmcp_line, tmcp_fit) = next().axis(&mut extras);
-    let (ip_line, ip_fit) = next().axis(&mut extras);
-    let (wrist_axis, wrist_axis_quality) = match wrist_axis_result
-        .map(|(o, w)| (o.axis(&mut extras), w))
-    {
-        Ok(((line, fit), w)) => {
-            warnings.extend(w);
-            (
-                line.dir,
-                axis_quality(&fit, "flexion axis, flexion-only frames"),
-            )
+    let mut tmcp_fit = next().axis(&mut extras);
+    if c.opts.hinge_axes == HingeAxes::Rotations {
+        // The free fits above keep their residual series and gate checks; the
+        // model takes the direction from the rotations.
+        let refits: Vec<Result<AxisFit, Error>> = Finger::ALL
+            .iter()
+            .map(|f| JointId::Pip(*f))
+            .chain([JointId::ThumbMcp])
+            .collect::<Vec<_>>()
+            .par_iter()
+            .map(|j| c.rotation_hinge(*j))
+            .collect();
+        let mut refits = refits.into_iter();
+        for f in Finger::ALL {
+            if let Some(r) = refits.next() {
+                pip.insert(f, r?);
+            }
         }
-        Err(e) => {
-            let dir = principal.unwrap_or_else(Vector3::x);
-            warnings.push(format!(
-                "wrist flexion axis: no fit over the {kept} flexion-only frames ({e}); using the principal \
-                 direction of the wrist's rotations instead"
-            ));
-            let pose = c.pose0(SegmentId::Forearm);
-            (
-                Unit::new_normalize(pose.rotation * dir),
-                json!({"fit": "flexion axis", "kind": "principal rotation direction", "frames_used": kept}),
-            )
-        }
-    };
-
-    // A finger's flexion axes are nearly parallel (the planar finger behind Fig. 6). A DIP
-    // axis far from its PIP axis means its single marker's arc did not fix its plane:
-    // refit it parallel to the PIP axis. The thumb's IP likewise against its MCP.
-    let mut constrained: BTreeMap<JointId, f64> = BTreeMap::new();
-    for f in Finger::ALL {
-        let (pip_line, _) = pip[&f];
-        let apart = pip_line
-            .dir
-            .dot(&dip[&f].0.dir)
-            .abs()
-            .min(1.0)
-            .acos()
-            .to_degrees();
-        if apart > AXES_AGREE_DEG {
-            let joint = JointId::Dip(f);
-            let (refit, w) =
-                c.refit_parallel(joint, &pip_line.dir, "axis, parallel to the PIP axis")?;
-            warnings.extend(w);
-            warnings.push(format!(
-                "{joint} axis: {apart:.1} deg from the PIP axis (above {AXES_AGREE_DEG} deg), so the single DIP \
-                 marker's arc did not fix its plane; refitted parallel to the PIP axis (the planar finger). \
-                 Widen the DIP range or add a DIP marker to fit it freely"
-            ));
-            constrained.insert(joint, apart);
-            dip.insert(f, refit);
+        if let Some(r) = refits.next() {
+            tmcp_fit = r?;
         }
     }
-    // The thumb's reference direction: the thumb MCP's rotation axis from the
-    // relative rotations of its two tracked segments (six markers), steadier than
-    // any single arc. Without rotations, the MCP's own fitted axis.
-    let thumb_ref = match flexion_frames(
-        &c.frames[&SegmentId::ThumbMc],
-        &c.frames[&SegmentId::ThumbPp],
-    )
-    .1
-    {
-        Some(e) if e.norm() > 0.0 => {
-            let d = Unit::new_normalize(c.pose0(SegmentId::ThumbMc).rotation * e);
-            if d.dot(&tmcp_line.dir) < 0.0 { -d } else { d }
-        }
-        _ => tmcp_line.dir,
-    };
-    let thumb_apart = thumb_ref
-        .dot(&ip_line.dir)
-        .abs()
-        .min(1.0)
-        .acos()
-        .to_degrees();
-    let (ip_line, ip_fit) = if thumb_apart > AXES_AGREE_DEG {
-        let (refit, w) = c.refit_parallel(
-            JointId::ThumbIp,
-            &thumb_ref,
-            "axis, parallel to the thumb MCP axis",
-        )?;
-        warnings.extend(w);
-        warnings.push(format!(
-            "thumb_ip axis: {thumb_apart:.1} deg from the thumb MCP's rotation axis (above {AXES_AGREE_DEG} deg), so \
-             the single IP marker's arc did not fix its plane; refitted parallel to the thumb MCP axis. The TM and \
-             MCP flexion axes take the IP axis's direction, as in the paper"
-        ));
-        constrained.insert(JointId::ThumbIp, thumb_apart);
-        refit
-    } else {
-        (ip_line, ip_fit)
-    };
 
-    // The chain (Fig. 6), in the lab at frame 0.
+    // The one-marker hinges take their direction from the proximal hinge (the
+    // planar digit), carried across it by all frames; a free fit only where the
+    // marker's arc fixes its plane.
+    let mut hinge_jobs: Vec<(JointId, Unit<Vector3<f64>>, &str)> = Finger::ALL
+        .iter()
+        .map(|f| {
+            let p = &pip[f];
+            (
+                JointId::Dip(*f),
+                c.carry_direction(JointId::Pip(*f), &p.direction),
+                "PIP",
+            )
+        })
+        .collect();
+    hinge_jobs.push((
+        JointId::ThumbIp,
+        c.carry_direction(JointId::ThumbMcp, &tmcp_fit.direction),
+        "thumb MCP",
+    ));
+    let hinge_results: Vec<Result<OneMarker, Error>> = hinge_jobs
+        .par_iter()
+        .map(|(j, d, name)| c.one_marker_hinge(*j, d, name))
+        .collect();
+    let mut one = BTreeMap::new();
+    for ((j, ..), r) in hinge_jobs.iter().zip(hinge_results) {
+        let r = r?;
+        warnings.extend(r.warnings.iter().cloned());
+        extras.extend(r.extras);
+        one.insert(*j, (r.point, r.direction, r.fit, r.quality));
+    }
+
+    // Hinges that are not hinges.
+    for (joint, fit) in Finger::ALL
+        .iter()
+        .map(|f| (JointId::Pip(*f), &pip[f]))
+        .chain([(JointId::ThumbMcp, &tmcp_fit)])
+    {
+        let (rms, noise) = hinge_misfit(
+            &c.frames[&joint.parent()],
+            &c.frames[&joint.child()],
+            &fit.direction,
+        );
+        if rms > MISFIT_RATIO * noise && rms > MISFIT_MIN_DEG {
+            warnings.push(format!(
+                "{joint} axis: the rotations leave the hinge's axis by {rms:.2} deg RMS, {:.1} times their {noise:.2} \
+                 deg noise: the joint moves in a way a hinge does not explain (skin artefact, a marker that slid, or \
+                 a second degree of freedom)",
+                rms / noise.max(1e-12)
+            ));
+        }
+    }
+
     let mut solved: BTreeMap<JointId, Solved> = BTreeMap::new();
-    let mcp_mean = centroid(&Finger::ALL.iter().map(|f| mcp[f].0).collect::<Vec<_>>());
+    let lab = |seg: SegmentId, p: &Point3<f64>| c.pose0(seg) * p;
+    let lab_dir = |seg: SegmentId, d: &Unit<Vector3<f64>>| {
+        Unit::new_normalize(c.pose0(seg).rotation * d.into_inner())
+    };
+    let mcp_mean = centroid(&Finger::ALL.iter().map(|f| (mcp[f].0).0).collect::<Vec<_>>());
+    // Each finger: the chain of Fig. 6, each centre the foot of the
+    // perpendicular from the proximal centre, carried into the parent's frame.
     for f in Finger::ALL {
-        let (mcp_c, ref mcp_fit) = mcp[&f];
-        let (pip_line, ref pip_fit) = pip[&f];
-        let (dip_line, ref dip_fit) = dip[&f];
-        let pip_c = pip_line.foot_of(&mcp_c);
-        let dip_c = dip_line.foot_of(&pip_c);
-        let dip_dir = if dip_line.dir.dot(&pip_line.dir) < 0.0 {
-            -dip_line.dir
-        } else {
-            dip_line.dir
-        };
-        let apart = pip_line
-            .dir
-            .dot(&dip_dir)
-            .clamp(-1.0, 1.0)
-            .acos()
-            .to_degrees();
-        let (mcp_dir, mcp_axis_note) = if apart <= AXES_AGREE_DEG {
-            (
-                Unit::new_normalize(pip_line.dir.into_inner() + dip_dir.into_inner()),
-                "mean of the PIP and DIP axes",
-            )
-        } else {
-            warnings.push(format!(
-                "{} DIP axis is {apart:.1} deg from the PIP axis (above {AXES_AGREE_DEG} deg): a finger's flexion \
-                 axes should be nearly parallel, so the single DIP marker's arc did not determine its plane; \
-                 the MCP flexion axis uses the PIP axis alone. Widen the DIP range or add a DIP marker",
-                f.name()
-            ));
-            (pip_line.dir, "the PIP axis (the DIP axis disagreed)")
-        };
-        let pp = c.markers0(SegmentId::Pp(f));
-        let mp = c.markers0(SegmentId::Mp(f));
-        let dp = c.markers0(SegmentId::Dp(f));
+        let ((mcp_c, ref mcp_fit), ref mcp_axes) = mcp[&f];
+        let pip_fit = &pip[&f];
+        let (dip_point, dip_dir, ref dip_fit, ref dip_quality) = one[&JointId::Dip(f)];
+        let (pp, mp) = (SegmentId::Pp(f), SegmentId::Mp(f));
+        let mcp_in_pp = c.carry_point(JointId::Mcp(f), &mcp_fit.center);
+        let pip_in_pp = foot(&pip_fit.point, &pip_fit.direction, &mcp_in_pp);
+        let pip_in_mp = c.carry_point(JointId::Pip(f), &pip_in_pp);
+        let dip_in_mp = foot(&dip_point, &dip_dir, &pip_in_mp);
+        let pip_c = lab(pp, &pip_in_pp);
+        let dip_c = lab(mp, &dip_in_mp);
         let d_mcp = (pip_c - mcp_c).normalize();
         let d_pip = (dip_c - pip_c).normalize();
-        let f_mcp = orient_flexion(
-            mcp_dir,
+        let labelled = label_two_axis(
+            c,
+            JointId::Mcp(f),
+            mcp_axes,
+            &mcp_c,
             &d_mcp,
-            &orthogonal(&(centroid(&pp) - mcp_c), &d_mcp),
+            &lab_dir(pp, &pip_fit.direction),
+            &mut warnings,
         );
         let f_pip = orient_flexion(
-            pip_line.dir,
+            lab_dir(pp, &pip_fit.direction),
             &d_pip,
-            &orthogonal(&(centroid(&mp) - pip_c), &d_pip),
+            &orthogonal(&(centroid(&c.markers0(mp)) - pip_c), &d_pip),
         );
         let f_dip = orient_flexion(
-            dip_line.dir,
+            lab_dir(mp, &dip_dir),
             &d_pip,
-            &orthogonal(&(centroid(&dp) - dip_c), &d_pip),
+            &orthogonal(&(centroid(&c.markers0(SegmentId::Dp(f))) - dip_c), &d_pip),
         );
-        let a_mcp = Unit::new_normalize(d_mcp.cross(&f_mcp));
         solved.insert(
             JointId::Mcp(f),
             Solved {
                 center: mcp_c,
-                flexion: f_mcp,
-                abduction: Some(a_mcp),
+                flexion: labelled.flexion,
+                abduction: Some(labelled.abduction),
                 distal: d_mcp,
-                quality: vec![
-                    center_quality(mcp_fit, "center"),
-                    json!({"flexion_axis": mcp_axis_note, "pip_dip_angle_deg": apart}),
-                ],
+                quality: vec![center_quality(mcp_fit, "center"), labelled.quality],
             },
         );
         solved.insert(
@@ -1034,69 +1468,52 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
                 distal: d_pip,
                 quality: vec![
                     axis_quality(dip_fit, "axis"),
+                    dip_quality.clone(),
                     json!({"center": "foot of the perpendicular from the PIP centre"}),
                 ],
             },
         );
     }
-    // The thumb.
-    // The thumb MCP axis takes the IP axis's direction (the paper), and its point
-    // from a fit of the proximal-phalanx markers with that direction held.
-    let tmcp_axis = match c.refit_parallel(
-        JointId::ThumbMcp,
-        &ip_line.dir,
-        "axis, parallel to the IP axis",
-    ) {
-        Ok(((line, _), w)) => {
-            warnings.extend(w);
-            Line {
-                point: line.point,
-                dir: ip_line.dir,
-            }
-        }
-        Err(e) => {
-            warnings.push(format!(
-                "thumb_mcp axis: no fit with the IP axis's direction held ({e}); its free fit's point is used"
-            ));
-            Line {
-                point: tmcp_line.point,
-                dir: ip_line.dir,
-            }
-        }
-    };
-    let tmcp_c = tmcp_axis.foot_of(&tm_c);
-    let ip_c = ip_line.foot_of(&tmcp_c);
+
+    // The thumb: TM centre and axes; the MCP axis from its three markers; the
+    // IP axis parallel to it; centres as for a finger.
+    let (mc, tpp) = (SegmentId::ThumbMc, SegmentId::ThumbPp);
+    let tm_in_mc = c.carry_point(JointId::ThumbTm, &tm_fit.center);
+    let tmcp_in_mc = foot(&tmcp_fit.point, &tmcp_fit.direction, &tm_in_mc);
+    let tmcp_in_pp = c.carry_point(JointId::ThumbMcp, &tmcp_in_mc);
+    let (ip_point, ip_dir, ref ip_fit, ref ip_quality) = one[&JointId::ThumbIp];
+    let ip_in_pp = foot(&ip_point, &ip_dir, &tmcp_in_pp);
+    let tmcp_c = lab(mc, &tmcp_in_mc);
+    let ip_c = lab(tpp, &ip_in_pp);
     let d_tm = (tmcp_c - tm_c).normalize();
     let d_tmcp = (ip_c - tmcp_c).normalize();
-    let mc = c.markers0(SegmentId::ThumbMc);
-    let tpp = c.markers0(SegmentId::ThumbPp);
-    let tdp = c.markers0(SegmentId::ThumbDp);
-    let f_tm = orient_flexion(
-        ip_line.dir,
+    let tm_labelled = label_two_axis(
+        c,
+        JointId::ThumbTm,
+        &tm_axes,
+        &tm_c,
         &d_tm,
-        &orthogonal(&(centroid(&mc) - tm_c), &d_tm),
+        &lab_dir(mc, &tmcp_fit.direction),
+        &mut warnings,
     );
     let f_tmcp = orient_flexion(
-        ip_line.dir,
+        lab_dir(mc, &tmcp_fit.direction),
         &d_tmcp,
-        &orthogonal(&(centroid(&tpp) - tmcp_c), &d_tmcp),
+        &orthogonal(&(centroid(&c.markers0(tpp)) - tmcp_c), &d_tmcp),
     );
     let f_ip = orient_flexion(
-        ip_line.dir,
+        lab_dir(tpp, &ip_dir),
         &d_tmcp,
-        &orthogonal(&(centroid(&tdp) - ip_c), &d_tmcp),
+        &orthogonal(&(centroid(&c.markers0(SegmentId::ThumbDp)) - ip_c), &d_tmcp),
     );
     solved.insert(
         JointId::ThumbTm,
         Solved {
             center: tm_c,
-            flexion: f_tm,
-            abduction: Some(Unit::new_normalize(d_tm.cross(&f_tm))),
+            flexion: tm_labelled.flexion,
+            abduction: Some(tm_labelled.abduction),
             distal: d_tm,
-            quality: vec![
-                center_quality(&tm_fit, "center"),
-                json!({"flexion_axis": "the IP axis's direction"}),
-            ],
+            quality: vec![center_quality(&tm_fit, "center"), tm_labelled.quality],
         },
     );
     solved.insert(
@@ -1107,10 +1524,7 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
             abduction: None,
             distal: d_tmcp,
             quality: vec![
-                axis_quality(
-                    &tmcp_fit,
-                    "axis (its point; the direction is the IP axis's)",
-                ),
+                axis_quality(&tmcp_fit, "axis"),
                 json!({"center": "foot of the perpendicular from the TM centre"}),
             ],
         },
@@ -1123,40 +1537,52 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
             abduction: None,
             distal: d_tmcp,
             quality: vec![
-                axis_quality(&ip_fit, "axis"),
+                axis_quality(ip_fit, "axis"),
+                ip_quality.clone(),
                 json!({"center": "foot of the perpendicular from the thumb MCP centre"}),
             ],
         },
     );
-    // The wrist.
-    let index_mcp = mcp[&Finger::Index].0;
+
+    // The wrist: both axes from the two-axis fit, or (the paper's construction)
+    // the abduction axis across the line to the index MCP centre.
+    let index_mcp = (mcp[&Finger::Index].0).0;
     let d_wrist = (mcp_mean - wrist_c).normalize();
-    let dorsum = c.markers0(SegmentId::Dorsum);
-    let f_wrist = orient_flexion(
-        wrist_axis,
+    let fingers_flexion: Vector3<f64> = Finger::ALL
+        .iter()
+        .map(|f| solved[&JointId::Mcp(*f)].flexion.into_inner())
+        .sum();
+    let wrist_labelled = label_two_axis(
+        c,
+        JointId::Wrist,
+        &wrist_axes,
+        &wrist_c,
         &d_wrist,
-        &orthogonal(&(centroid(&dorsum) - wrist_c), &d_wrist),
+        &fingers_flexion,
+        &mut warnings,
     );
-    let a_wrist = Unit::new_normalize((index_mcp - wrist_c).cross(&f_wrist));
+    let a_wrist = match c.opts.wrist_abduction {
+        WristAbduction::Fitted => wrist_labelled.abduction,
+        WristAbduction::Paper => {
+            Unit::new_normalize((index_mcp - wrist_c).cross(&wrist_labelled.flexion))
+        }
+    };
+    let mut wrist_axes_quality = wrist_labelled.quality;
+    wrist_axes_quality["abduction_axis"] = json!(match c.opts.wrist_abduction {
+        WristAbduction::Fitted => "the two-axis fit's",
+        WristAbduction::Paper =>
+            "across the line from the wrist centre to the index MCP centre (the paper)",
+    });
     solved.insert(
         JointId::Wrist,
         Solved {
             center: wrist_c,
-            flexion: f_wrist,
+            flexion: wrist_labelled.flexion,
             abduction: Some(a_wrist),
             distal: d_wrist,
-            quality: vec![center_quality(&wrist_fit, "center"), wrist_axis_quality],
+            quality: vec![center_quality(&wrist_fit, "center"), wrist_axes_quality],
         },
     );
-
-    for (j, apart) in &constrained {
-        if let Some(sv) = solved.get_mut(j) {
-            sv.quality.push(json!({
-                "axis": "refitted parallel to the proximal joint's axis",
-                "free_fit_apart_deg": apart,
-            }));
-        }
-    }
 
     // Abduction axes: radial positive on both hands (see the module docs).
     if c.protocol.side == crate::model::Side::Left {
@@ -1228,6 +1654,7 @@ fn run_bootstrap(
     };
     let starts: Starts = c.record.lock().map(|r| r.clone()).unwrap_or_default();
     let starts = &starts;
+    let window_sd = window_variance_factor(c.window()).sqrt();
     let replicates: Vec<Result<Replicate, String>> = (0..c.opts.bootstrap)
         .into_par_iter()
         .map(|r| {
@@ -1243,20 +1670,22 @@ fn run_bootstrap(
                 splitmix(seed),
             ));
             let mut frames = BTreeMap::new();
+            let mut poses = BTreeMap::new();
             for (seg, sf) in &c.frames {
                 let pose0 = c.pose0(*seg);
                 // The reference pose redrawn: the template at frame 0 with fresh
-                // noise of the segment's own size (σ from its template fit).
-                let sd = segment_noise_sd(sf);
+                // noise of the segment's own size (σ from its template fit), as
+                // much as the reference window's smoother leaves.
+                let sd = segment_noise_sd(sf) * window_sd;
                 let moved: Vec<Option<Point3<f64>>> = sf
                     .reference
                     .iter()
                     .map(|m| Some(pose0 * (m + normal3(&mut rng) * sd)))
                     .collect();
                 let redrawn = fit_rigid(&sf.reference, &moved).unwrap_or(pose0);
-                let mut lab: Vec<Option<Isometry3<f64>>> =
+                let lab: Vec<Option<Isometry3<f64>>> =
                     idx.iter().map(|&i| sf.lab_from_segment[i]).collect();
-                lab[0] = Some(redrawn);
+                poses.insert(*seg, redrawn);
                 frames.insert(
                     *seg,
                     SegmentFrames {
@@ -1272,6 +1701,7 @@ fn run_bootstrap(
                 protocol: c.protocol,
                 opts: &rep_opts,
                 frames,
+                pose0: poses,
                 warnings: Vec::new(),
                 replicate: true,
                 starts: Some(starts),
@@ -1365,6 +1795,11 @@ fn noise_bias(
             protocol: c.protocol,
             opts,
             frames: frames.cloned().unwrap_or_default(),
+            pose0: if frames.is_some() {
+                c.pose0.clone()
+            } else {
+                BTreeMap::new()
+            },
             warnings: Vec::new(),
             replicate: true,
             starts: Some(starts),
@@ -1533,6 +1968,7 @@ pub fn calibrate_full(
         protocol,
         opts,
         frames: BTreeMap::new(),
+        pose0: BTreeMap::new(),
         warnings: data
             .warnings
             .iter()

@@ -13,6 +13,7 @@
 
 #![deny(missing_docs)]
 
+pub mod accuracy;
 pub mod angles;
 pub mod calibrate;
 pub mod coverage;

@@ -30,10 +30,21 @@
 //!   moves every finger radially (abduction for the index, adduction for the
 //!   ring and little fingers), and positive TM abduction is palmar abduction
 //!   of the thumb (see below).
-//! - A 2-DoF joint turns its child by `R = R_abd(φ) · R_flex(θ)`: the
-//!   abduction axis is fixed in the parent, the flexion axis is carried by
-//!   the child. At rest (θ = φ = 0) both have the directions given here, and
-//!   they are perpendicular.
+//! - A 2-DoF joint has two conventions, set by [`JointGeometry::parent_axis`]
+//!   (the axis fixed in the parent segment):
+//!   - [`Dof::Abduction`] (the default, every joint of
+//!     [`VirtualHand::adult_male_right`]): the child turns by
+//!     `R = R_abd(φ) · R_flex(θ)`; the abduction axis is fixed in the parent,
+//!     the flexion axis is carried by the child;
+//!   - [`Dof::Flexion`]: `R = R_flex(θ) · R_abd(φ)`; the flexion axis is fixed
+//!     in the parent, the abduction axis is carried by the child.
+//!
+//!   The true angles (θ, φ) are defined by that product: the rotation of the
+//!   child relative to its parent since frame 0, with both axes given as at
+//!   rest. At rest (θ = φ = 0) both conventions give the axes the directions
+//!   given here, so the truth at frame 0 is the same for both; they differ
+//!   once both DoFs have moved. The axes are perpendicular, except the
+//!   thumb's TM axes of [`VirtualHand::with_tm_axes_angle`].
 //! - A **left** hand ([`VirtualHand::mirrored`]) is the mirror image of the
 //!   right one: the right hand is simulated and every lab position is
 //!   mirrored at the end, x → −x. Rotation axes are pseudo-vectors: a lab
@@ -113,7 +124,8 @@
 //! collinear, and the first marker lies 8.8 mm or more from the centroid
 //! along the first principal axis and the second 3.2 mm or more along the
 //! second (for the adult male hand), so that the signs of the technical
-//! frames' axes (set by those two markers) are robust to noise. In the hand frame, mm: forearm RSP
+//! frames' axes (set by those two markers) are robust to noise (a
+//! [`VirtualHand::subject`] keeps 70% of these margins). In the hand frame, mm: forearm RSP
 //! (−10, −3, −29) and USP (−16, 3, 27) on the styloids, WRS (−32, 20, 3) on
 //! the dorsal wrist; dorsum DOR1 (22, 17, −15), DOR2 (70, 13, 17),
 //! DOR3 (66, 14, −17), DOR4 (26, 16, 13), over the bases and heads of the
@@ -149,10 +161,99 @@
 //! along (cos 30°, sin 30°, 0) and the dorsum faces up, rolled 15° about the
 //! fingers' direction.
 //!
+//! # Coupled motion ([`HandMotion::coupled`])
+//! The phased motion moves one DoF at a time and rests most of the trial; a
+//! person moves everything at once. In `HandMotion::coupled(seed)` (15
+//! nominal seconds) every DoF of the 16 joints (22 in all) moves through the
+//! whole trial: its own excursions form a seeded chain, each of 0.8–2.5 s,
+//! the first starting in [0, 0.2] s and each next one starting before the
+//! previous one ends (overlapping it by 20–45% of the shorter of the two, so
+//! never three at once), until one ends at or after 15 s. A DoF is thus
+//! rarely at rest and no DoF ever moves alone. Frame 0 is the rest pose
+//! (every excursion starts at t ≥ 0). Peaks are drawn with a sign and a size
+//! per excursion, degrees:
+//!
+//! | DoF | range | positive peaks | negative peaks (probability) |
+//! |-----|-------|----------------|------------------------------|
+//! | wrist flexion | −36…50 | 25–50 | −20…−36 (½) |
+//! | wrist deviation, own | −25…15 | 4–10 (radial) | −6…−15 (ulnar, ½) |
+//! | TM flexion | −20…30 | 12–30 | −8…−20 (0.45) |
+//! | TM abduction | −20…25 | 10–25 | −8…−20 (0.45) |
+//! | thumb MCP | −10…40 | 20–40 | −4…−10 (0.15) |
+//! | thumb IP | −10…70 | 30–70 | −4…−10 (0.15) |
+//! | finger MCP flexion | −10…m | 0.45 m – m | −4…−10 (0.15) |
+//! | finger MCP abduction | −15…15 | 6–15 | −6…−15 (½) |
+//! | PIP | −10…p | 0.45 p – p | −4…−10 (0.15) |
+//! | DIP, own | −10…70 | 8–20 | −3…−8 (0.3) |
+//!
+//! with m = 85, 90, 85, 80 and p = 95, 100, 100, 95 (index to little), as in
+//! the phased motion. Two couplings, as extra excursions so that
+//! [`HandMotion::angle_deg`] stays a plain sum:
+//! - **the dart-thrower's motion**: the wrist's deviation carries, on top of
+//!   its own excursions, −0.4 × its flexion (radial extension, ulnar
+//!   flexion): one abduction excursion per flexion excursion, same times,
+//!   peak −0.4 × the flexion peak. The wrist's extension stops at 36° so that
+//!   this share alone stays within 15° radial;
+//! - **the DIP follows the PIP**: half of each PIP excursion, same times, on
+//!   top of the DIP's own smaller ones.
+//!
+//! Every DoF stays within its range: each own excursion's peak, in time
+//! order, is clamped so that the sum with the excursions before it (and the
+//! coupled ones) stays 0.5° inside the range at every 10 ms and at every
+//! excursion's midpoint. The draws come from ChaCha8 seeded with
+//! `seed ^ 0x4D4F544E`, DoF by DoF in [`JointId::all`] order (flexion, then
+//! abduction): the start, then per excursion its duration, sign and size,
+//! and the overlap with the next one. In the list the coupled excursions of a
+//! DoF precede its own. [`HandMotion::range_deg`] samples the summed motion
+//! (every 10 ms, each excursion's midpoint, and finely around every sampled
+//! extremum), since excursions overlap.
+//!
 //! [`HandMotion::varied`] gives the same motion performed again: each
 //! excursion's peak and timing changed by a seeded, bounded amount, for
 //! trials that repeat one task (the paper's Fig. 9, see
 //! [`crate::experiments::fig9`]). Frame 0 stays the rest pose.
+//!
+//! # Tilted thumb axes ([`VirtualHand::with_tm_axes_angle`])
+//! The TM joint's axes are not perpendicular in a real thumb.
+//! `with_tm_axes_angle(deg)` turns the TM abduction axis about the common
+//! normal of the two axes (flexion × abduction), in their plane, so that
+//! the angle between the TM flexion and abduction axes is `deg` (90: as
+//! above; 75: the abduction axis leans 15° towards the flexion axis). Both
+//! axes pass through the TM centre; the truth gives the tilted axis, and
+//! the TM's functional frame takes as y the abduction axis made orthogonal
+//! to x.
+//!
+//! # Varied subjects ([`VirtualHand::subject`])
+//! `VirtualHand::subject(seed)` is a right hand drawn from ChaCha8 seeded
+//! with `seed ^ 0x5355424A`, in this order:
+//! - hand length uniform in [170, 205] mm, breadth = length × [0.43, 0.49],
+//!   and the skeleton and markers of [`VirtualHand::right_hand`] for them;
+//! - every flexion axis turned about a seeded direction perpendicular to it
+//!   by up to 3° (uniform): the wrist's (so its tilts of 4° about x and 6°
+//!   about y each vary by up to ±3°), then the TM's, thumb MCP's and IP's
+//!   each on its own, then each finger's MCP, PIP and DIP axes together by up
+//!   to 2° and its DIP's by up to 1° more (so they stay parallel within a
+//!   finger up to at most 1° between PIP and DIP, and no axis turns by more
+//!   than 3°). The abduction axes stay `d × f` for the turned `f`, so
+//!   perpendicular to it. The axes no longer need be exactly perpendicular to
+//!   the bones, on which the markers were placed;
+//! - every marker moved by an offset uniform in ±1.5 mm per coordinate of the
+//!   hand frame. A segment's offsets are drawn again (up to 64 times, else
+//!   its markers stay in place) until the first marker's distance from the
+//!   centroid along the first principal axis and the second marker's along
+//!   the second are still at least 70% of their values before the offsets,
+//!   so the technical frames stay well defined and signed robustly (over
+//!   500 seeds, for a phalanx, at least 6.5 and 2.2 mm, against 8.8 and 3.2
+//!   mm for the adult male hand); the phalanx markers are then 4.9–12.4 mm
+//!   from the bone axis. The dorsum artefact's direction is recomputed from the moved
+//!   dorsum markers;
+//! - per 2-DoF joint, in [`JointId::all`] order, its
+//!   [`JointGeometry::parent_axis`]: flexion or abduction with probability ½
+//!   each;
+//! - with probability ½, TM axes `deg` apart with `deg` uniform in [70, 90]
+//!   ([`VirtualHand::with_tm_axes_angle`]); else perpendicular.
+//!
+//! The same seed gives the same hand, bit for bit.
 //!
 //! # Noise
 //! As the paper's "Kinematic Chain" paragraph: on every marker, per
@@ -180,13 +281,19 @@
 //! markers in that frame; a distal phalanx (one marker) gives its marker in
 //! its **parent's** technical frame at frame 0, and no `lab_from_segment`.
 //! Each joint gives its centre and axes in the lab and in its parent's
-//! technical frame, and a functional frame: origin the centre, x the flexion
-//! axis, y the abduction axis (2-DoF joints) or else the child's long axis
-//! (towards its next centre, or the fingertip) made orthogonal to x, z = x × y.
+//! technical frame (the same for either convention of a 2-DoF joint: at
+//! frame 0 parent and child agree), and a functional frame: origin the
+//! centre, x the flexion axis, y the abduction axis (2-DoF joints; made
+//! orthogonal to x when the axes are not perpendicular) or else the child's
+//! long axis (towards its next centre, or the fingertip) made orthogonal to
+//! x, z = x × y.
 //!
 //! # Angles
 //! [`SimTrial::true_angles`] gives, per joint in [`JointId::all`] order, the
-//! flexion (and, for 2-DoF joints, abduction) of every frame in degrees;
+//! flexion (and, for 2-DoF joints, abduction) of every frame in degrees:
+//! the θ and φ of the joint's rotation `R_abd(φ) · R_flex(θ)` or
+//! `R_flex(θ) · R_abd(φ)` (per its [`JointGeometry::parent_axis`]) about its
+//! axes at rest;
 //! [`SimTrial::angles_csv`] writes them as `frame,time,<joint>.flexion...,`
 //! `<joint>.abduction...` (every flexion first, in [`JointId::all`] order,
 //! then the abductions of the 2-DoF joints in the same order), where `frame`
@@ -249,8 +356,15 @@ pub struct JointGeometry {
     pub center: Point3<f64>,
     /// The flexion axis: a positive rotation about it flexes.
     pub flexion: Unit<Vector3<f64>>,
-    /// The abduction axis of a 2-DoF joint, perpendicular to the flexion axis.
+    /// The abduction axis of a 2-DoF joint, perpendicular to the flexion axis
+    /// (except the thumb's TM axes after [`VirtualHand::with_tm_axes_angle`]).
     pub abduction: Option<Unit<Vector3<f64>>>,
+    /// Which axis of a 2-DoF joint is fixed in the parent segment, the other
+    /// one being carried by the child: [`Dof::Abduction`] turns the child by
+    /// `R_abd(φ) · R_flex(θ)`, [`Dof::Flexion`] by `R_flex(θ) · R_abd(φ)` (see
+    /// the module docs). Ignored for hinges; [`Dof::Abduction`] for every joint
+    /// of [`VirtualHand::right_hand`].
+    pub parent_axis: Dof,
 }
 
 /// The slow motion of the whole forearm in the lab, about the wrist centre.
@@ -511,6 +625,7 @@ impl VirtualHand {
                     center: mcp,
                     flexion,
                     abduction: Some(unit(ray.cross(&flexion))),
+                    parent_axis: Dof::Abduction,
                 },
             );
             joints.insert(
@@ -519,6 +634,7 @@ impl VirtualHand {
                     center: pp.end(),
                     flexion,
                     abduction: None,
+                    parent_axis: Dof::Abduction,
                 },
             );
             joints.insert(
@@ -527,6 +643,7 @@ impl VirtualHand {
                     center: mp.end(),
                     flexion,
                     abduction: None,
+                    parent_axis: Dof::Abduction,
                 },
             );
             tips.insert(SegmentId::Dp(f), dp.end());
@@ -556,6 +673,7 @@ impl VirtualHand {
                 center: tm,
                 flexion,
                 abduction: Some(unit(ray.cross(&flexion))),
+                parent_axis: Dof::Abduction,
             },
         );
         joints.insert(
@@ -564,6 +682,7 @@ impl VirtualHand {
                 center: mc.end(),
                 flexion,
                 abduction: None,
+                parent_axis: Dof::Abduction,
             },
         );
         joints.insert(
@@ -572,6 +691,7 @@ impl VirtualHand {
                 center: pp.end(),
                 flexion,
                 abduction: None,
+                parent_axis: Dof::Abduction,
             },
         );
         tips.insert(SegmentId::ThumbDp, dp.end());
@@ -588,6 +708,7 @@ impl VirtualHand {
                 center: Point3::origin(),
                 flexion: wrist_flexion,
                 abduction: Some(unit(index_mcp.coords.cross(&wrist_flexion))),
+                parent_axis: Dof::Abduction,
             },
         );
 
@@ -620,6 +741,126 @@ impl VirtualHand {
         }
     }
 
+    /// The same hand with the thumb's TM abduction axis turned about the
+    /// common normal of its two axes (flexion × abduction), in their plane,
+    /// so that the angle between the TM flexion and abduction axes is `deg`
+    /// degrees (90: the axes of [`VirtualHand::right_hand`]; below 90 the
+    /// abduction axis leans towards the flexion axis). Both axes still pass
+    /// through the TM centre, and the truth gives the tilted axis. `deg` is
+    /// clamped to [1, 179]; a non-finite `deg`, or a hand whose TM axes are
+    /// parallel or already `deg` apart, is returned unchanged.
+    pub fn with_tm_axes_angle(mut self, deg: f64) -> VirtualHand {
+        if !deg.is_finite() {
+            return self;
+        }
+        let deg = deg.clamp(1.0, 179.0);
+        if let Some(g) = self.joints.get_mut(&JointId::ThumbTm)
+            && let Some(a) = g.abduction
+        {
+            let f = g.flexion.into_inner();
+            let across = a.into_inner() - f * f.dot(&a);
+            if across.norm() < 1e-12 || (f.angle(&a).to_degrees() - deg).abs() < 1e-12 {
+                return self;
+            }
+            // In the plane of f and a: the angle to f is 90° − delta.
+            let delta = (90.0 - deg).to_radians();
+            g.abduction = Some(unit(across.normalize() * delta.cos() + f * delta.sin()));
+        }
+        self
+    }
+
+    /// A varied subject: a right hand of seeded size, axes and marker
+    /// placement (see the module docs, "Varied subjects"). The same seed
+    /// gives the same hand, bit for bit.
+    pub fn subject(seed: u64) -> VirtualHand {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ SUBJECT_STREAM);
+        let mut u = move || rng.random::<f64>();
+        let length = SUBJECT_LENGTH_MM.0 + (SUBJECT_LENGTH_MM.1 - SUBJECT_LENGTH_MM.0) * u();
+        let breadth = length * (SUBJECT_BREADTH.0 + (SUBJECT_BREADTH.1 - SUBJECT_BREADTH.0) * u());
+        let mut hand = Self::right_hand(length, breadth);
+
+        // Flexion axes: the wrist and each thumb joint turned on their own,
+        // each finger's three together (and its DIP a little more).
+        let mut turned: Vec<(JointId, Unit<Vector3<f64>>)> = Vec::new();
+        for j in [
+            JointId::Wrist,
+            JointId::ThumbTm,
+            JointId::ThumbMcp,
+            JointId::ThumbIp,
+        ] {
+            let f = hand.joints[&j].flexion;
+            turned.push((j, small_turn(&f, SUBJECT_AXIS_DEG, &mut u) * f));
+        }
+        for finger in Finger::ALL {
+            let f = hand.joints[&JointId::Mcp(finger)].flexion;
+            let q = small_turn(&f, SUBJECT_AXIS_DEG - SUBJECT_DIP_DEG, &mut u);
+            let f_dip = q * hand.joints[&JointId::Dip(finger)].flexion;
+            let q_dip = small_turn(&f_dip, SUBJECT_DIP_DEG, &mut u);
+            turned.push((JointId::Mcp(finger), q * f));
+            turned.push((
+                JointId::Pip(finger),
+                q * hand.joints[&JointId::Pip(finger)].flexion,
+            ));
+            turned.push((JointId::Dip(finger), q_dip * f_dip));
+        }
+        for (j, f) in turned {
+            // The abduction axis stays d × f, d towards the next centre distally.
+            let next = match j {
+                JointId::Wrist => Some(hand.joints[&JointId::Mcp(Finger::Index)].center),
+                _ => hand.far_end(j.child()),
+            };
+            if let Some(g) = hand.joints.get_mut(&j) {
+                g.flexion = f;
+                if let (Some(_), Some(next)) = (g.abduction, next) {
+                    g.abduction = Some(unit((next - g.center).cross(&f)));
+                }
+            }
+        }
+
+        // Markers: each moved by a seeded offset, redrawn (per segment) until
+        // its technical frame stays as well defined as the adult male hand's.
+        for seg in SegmentId::all() {
+            let Some(rest) = hand.markers.get(&seg).cloned() else {
+                continue;
+            };
+            for _ in 0..SUBJECT_MARKER_TRIES {
+                let moved: Vec<Point3<f64>> = rest
+                    .iter()
+                    .map(|p| {
+                        let mut d = || SUBJECT_MARKER_MM * (2.0 * u() - 1.0);
+                        p + Vector3::new(d(), d(), d())
+                    })
+                    .collect();
+                if frame_stays_robust(&rest, &moved) {
+                    hand.markers.insert(seg, moved);
+                    break;
+                }
+            }
+        }
+        let normal = dorsum_normal(&hand.markers[&SegmentId::Dorsum]);
+        let x = Vector3::x_axis();
+        hand.artifact_direction = unit(x.into_inner() - normal * normal.dot(&x));
+
+        // Which axis each 2-DoF joint fixes in its parent.
+        for j in JointId::all().into_iter().filter(|j| j.dof() == 2) {
+            let parent_axis = if u() < 0.5 {
+                Dof::Flexion
+            } else {
+                Dof::Abduction
+            };
+            if let Some(g) = hand.joints.get_mut(&j) {
+                g.parent_axis = parent_axis;
+            }
+        }
+
+        // Half the subjects have non-orthogonal TM axes.
+        if u() < 0.5 {
+            let deg = SUBJECT_TM_DEG.0 + (SUBJECT_TM_DEG.1 - SUBJECT_TM_DEG.0) * u();
+            hand = hand.with_tm_axes_angle(deg);
+        }
+        hand
+    }
+
     /// The same hand simulated as its mirror image (right ↔ left).
     pub fn mirrored(&self) -> Self {
         let side = match self.side {
@@ -644,6 +885,67 @@ impl VirtualHand {
             (Some(j), None) => self.joints.get(&j).map(|g| g.center),
             _ => None,
         }
+    }
+}
+
+/// Mixed into the seed of [`VirtualHand::subject`] ("SUBJ").
+const SUBJECT_STREAM: u64 = 0x5355_424A;
+/// Range of a subject's hand length, mm.
+pub const SUBJECT_LENGTH_MM: (f64, f64) = (170.0, 205.0);
+/// Range of a subject's hand breadth, × hand length.
+pub const SUBJECT_BREADTH: (f64, f64) = (0.43, 0.49);
+/// Largest turn of a subject's flexion axis from the nominal one, degrees.
+pub const SUBJECT_AXIS_DEG: f64 = 3.0;
+/// Largest extra turn of a subject's DIP flexion axis from its PIP's, degrees.
+pub const SUBJECT_DIP_DEG: f64 = 1.0;
+/// Largest offset of a subject's marker from its nominal place, per coordinate, mm.
+pub const SUBJECT_MARKER_MM: f64 = 1.5;
+/// Range of a subject's TM axes angle when it is not 90°, degrees.
+pub const SUBJECT_TM_DEG: (f64, f64) = (70.0, 90.0);
+/// Draws of one segment's marker offsets before its markers are left in place.
+const SUBJECT_MARKER_TRIES: usize = 64;
+/// A subject's technical frame keeps this share of the adult male hand's margins.
+const SUBJECT_FRAME_MARGIN: f64 = 0.7;
+
+/// A seeded rotation turning `axis` by at most `max_deg`, about a direction
+/// perpendicular to it (two draws: the direction, then the angle).
+fn small_turn(
+    axis: &Unit<Vector3<f64>>,
+    max_deg: f64,
+    u: &mut impl FnMut() -> f64,
+) -> UnitQuaternion<f64> {
+    let helper = if axis.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = axis.cross(&helper).normalize();
+    let e2 = axis.cross(&e1);
+    let psi = std::f64::consts::TAU * u();
+    let about = unit(e1 * psi.cos() + e2 * psi.sin());
+    turn(&about, max_deg * u())
+}
+
+/// Whether `moved` markers still define a technical frame as robustly as
+/// `rest` do: the first marker's distance from the centroid along the first
+/// principal axis and the second's along the second keep at least
+/// [`SUBJECT_FRAME_MARGIN`] of their values at `rest` (segments with fewer
+/// than three markers always pass).
+fn frame_stays_robust(rest: &[Point3<f64>], moved: &[Point3<f64>]) -> bool {
+    if rest.len() < 3 {
+        return true;
+    }
+    let margins = |pts: &[Point3<f64>]| {
+        principal_frame(pts).ok().map(|f| {
+            let local = |p: &Point3<f64>| f.inverse_transform_point(p);
+            (local(&pts[0]).x, local(&pts[1]).y)
+        })
+    };
+    match (margins(rest), margins(moved)) {
+        (Some((a0, b0)), Some((a, b))) => {
+            a >= SUBJECT_FRAME_MARGIN * a0 && b >= SUBJECT_FRAME_MARGIN * b0
+        }
+        _ => false,
     }
 }
 
@@ -838,16 +1140,328 @@ impl HandMotion {
         })
     }
 
-    /// The range the motion gives one degree of freedom, (min, max) degrees,
-    /// including the rest angle 0. Exact when its excursions do not overlap,
-    /// as in [`HandMotion::standard`].
+    /// The range the motion gives one degree of freedom over the nominal
+    /// trial, (min, max) degrees, including the rest angle 0.
+    ///
+    /// The summed angle is sampled every 10 ms over [0, nominal duration]
+    /// and at the midpoint of each of the degree of freedom's excursions
+    /// (where a lone excursion peaks): exact when its excursions do not
+    /// overlap, as in [`HandMotion::standard`], and within a few hundredths of
+    /// a degree of the true extremes of overlapping ones, as in
+    /// [`HandMotion::coupled`].
     pub fn range_deg(&self, joint: JointId, dof: Dof) -> (f64, f64) {
-        self.excursions
+        let mine: Vec<Excursion> = self
+            .excursions
             .iter()
             .filter(|e| e.joint == joint && e.dof == dof)
-            .fold((0.0, 0.0), |(lo, hi), e| {
-                (f64::min(lo, e.peak_deg), f64::max(hi, e.peak_deg))
-            })
+            .copied()
+            .collect();
+        let value = |t: f64| mine.iter().map(|e| e.at(t)).sum::<f64>();
+        let grid = grid_times(self.nominal_duration_s).len();
+        let times = check_times(&mine, self.nominal_duration_s);
+        let values: Vec<f64> = times.iter().map(|t| value(*t)).collect();
+        let mut range = values.iter().fold((0.0, 0.0), |(lo, hi), v| {
+            (f64::min(lo, *v), f64::max(hi, *v))
+        });
+        // Between grid times: every local extremum of the grid (its first
+        // entries) sampled again every 0.2 ms on either side.
+        for i in 1..grid.saturating_sub(1) {
+            let (a, b, c) = (values[i - 1], values[i], values[i + 1]);
+            let flat = a == b && b == c;
+            if !flat && ((b >= a && b >= c) || (b <= a && b <= c)) {
+                let (t0, t1) = (times[i - 1], times[i + 1]);
+                for k in 1..100 {
+                    let v = value(t0 + (t1 - t0) * f64::from(k) / 100.0);
+                    range = (range.0.min(v), range.1.max(v));
+                }
+            }
+        }
+        range
+    }
+
+    /// Every degree of freedom of the 16 joints moving through the whole
+    /// trial in overlapping smooth excursions, as a person moves: see the
+    /// module docs, "Coupled motion". Seeded: the same seed gives the same
+    /// motion, bit for bit; frame 0 is the rest pose.
+    pub fn coupled(seed: u64) -> HandMotion {
+        let end = NOMINAL_DURATION_S;
+        let plans = coupled_plans();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ COUPLED_STREAM);
+        let mut own: Vec<Vec<Excursion>> =
+            plans.iter().map(|plan| plan.chain(&mut rng, end)).collect();
+        let index = |joint: JointId, dof: Dof| {
+            plans
+                .iter()
+                .position(|p| p.joint == joint && p.dof == dof)
+                .unwrap_or(0)
+        };
+        // What each degree of freedom carries from another one.
+        let derived = |joint: JointId, dof: Dof| match (joint, dof) {
+            (JointId::Wrist, Dof::Abduction) => {
+                Some((JointId::Wrist, Dof::Flexion, WRIST_COUPLING))
+            }
+            (JointId::Dip(f), Dof::Flexion) => Some((JointId::Pip(f), Dof::Flexion, DIP_COUPLING)),
+            _ => None,
+        };
+        // First the sources (every degree of freedom that carries nothing),
+        // then those that carry a share of a source's final excursions.
+        let mut carried: Vec<Vec<Excursion>> = vec![Vec::new(); plans.len()];
+        for pass in [false, true] {
+            for (k, plan) in plans.iter().enumerate() {
+                let from = derived(plan.joint, plan.dof);
+                if from.is_some() != pass {
+                    continue;
+                }
+                if let Some((joint, dof, share)) = from {
+                    carried[k] = own[index(joint, dof)]
+                        .iter()
+                        .map(|e| Excursion {
+                            joint: plan.joint,
+                            dof: plan.dof,
+                            peak_deg: share * e.peak_deg,
+                            ..*e
+                        })
+                        .collect();
+                }
+                fit_in_range(
+                    &mut own[k],
+                    &carried[k],
+                    plan.lo + COUPLED_MARGIN_DEG,
+                    plan.hi - COUPLED_MARGIN_DEG,
+                    end,
+                );
+            }
+        }
+        let excursions = carried
+            .into_iter()
+            .zip(own)
+            .flat_map(|(c, o)| c.into_iter().chain(o))
+            .collect();
+        HandMotion {
+            nominal_duration_s: end,
+            excursions,
+        }
+    }
+}
+
+/// Mixed into the seed of [`HandMotion::coupled`] ("MOTN").
+const COUPLED_STREAM: u64 = 0x4D4F_544E;
+/// The wrist's deviation carries this share of its flexion (the dart-thrower's motion).
+const WRIST_COUPLING: f64 = -0.4;
+/// A finger's DIP carries this share of its PIP's flexion.
+const DIP_COUPLING: f64 = 0.5;
+/// The coupled motion keeps this far inside each range, degrees.
+const COUPLED_MARGIN_DEG: f64 = 0.5;
+/// Shortest and longest excursion of the coupled motion, nominal seconds.
+const COUPLED_DURATION_S: (f64, f64) = (0.8, 2.5);
+/// Overlap of consecutive excursions of one degree of freedom, as a
+/// fraction of the shorter of the two (below ½: never three at once).
+const COUPLED_OVERLAP: (f64, f64) = (0.2, 0.45);
+
+/// One degree of freedom of the coupled motion: its range and how its own
+/// excursions' peaks are drawn.
+struct DofPlan {
+    joint: JointId,
+    dof: Dof,
+    /// The physiological range, degrees.
+    lo: f64,
+    hi: f64,
+    /// Probability of a positive peak.
+    positive: f64,
+    /// Sizes of positive and negative peaks, degrees (each from low to high magnitude).
+    up: (f64, f64),
+    down: (f64, f64),
+}
+
+impl DofPlan {
+    /// A seeded chain of overlapping excursions from near 0 to past `end`.
+    fn chain(&self, rng: &mut ChaCha8Rng, end: f64) -> Vec<Excursion> {
+        let mut u = || rng.random::<f64>();
+        let lerp = |(a, b): (f64, f64), t: f64| a + (b - a) * t;
+        let mut out = Vec::new();
+        let mut start = 0.2 * u();
+        let mut duration = lerp(COUPLED_DURATION_S, u());
+        loop {
+            let size = if u() < self.positive {
+                self.up
+            } else {
+                self.down
+            };
+            let peak_deg = lerp(size, u());
+            out.push(Excursion {
+                joint: self.joint,
+                dof: self.dof,
+                start_s: start,
+                end_s: start + duration,
+                peak_deg,
+            });
+            if start + duration >= end {
+                return out;
+            }
+            let next = lerp(COUPLED_DURATION_S, u());
+            let overlap = lerp(COUPLED_OVERLAP, u()) * duration.min(next);
+            start += duration - overlap;
+            duration = next;
+        }
+    }
+}
+
+/// The degrees of freedom of the coupled motion, in [`JointId::all`] order,
+/// flexion before abduction (see the module docs for the ranges).
+fn coupled_plans() -> Vec<DofPlan> {
+    let plan = |joint, dof, (lo, hi), positive, up, down| DofPlan {
+        joint,
+        dof,
+        lo,
+        hi,
+        positive,
+        up,
+        down,
+    };
+    use Dof::{Abduction, Flexion};
+    let mut v = vec![
+        // Extension limited to 36° so that its radial share (0.4 × 36 = 14.4°) stays within 15°.
+        plan(
+            JointId::Wrist,
+            Flexion,
+            (-36.0, 50.0),
+            0.5,
+            (25.0, 50.0),
+            (-20.0, -36.0),
+        ),
+        plan(
+            JointId::Wrist,
+            Abduction,
+            (-25.0, 15.0),
+            0.5,
+            (4.0, 10.0),
+            (-6.0, -15.0),
+        ),
+        plan(
+            JointId::ThumbTm,
+            Flexion,
+            (-20.0, 30.0),
+            0.55,
+            (12.0, 30.0),
+            (-8.0, -20.0),
+        ),
+        plan(
+            JointId::ThumbTm,
+            Abduction,
+            (-20.0, 25.0),
+            0.55,
+            (10.0, 25.0),
+            (-8.0, -20.0),
+        ),
+        plan(
+            JointId::ThumbMcp,
+            Flexion,
+            (-10.0, 40.0),
+            0.85,
+            (20.0, 40.0),
+            (-4.0, -10.0),
+        ),
+        plan(
+            JointId::ThumbIp,
+            Flexion,
+            (-10.0, 70.0),
+            0.85,
+            (30.0, 70.0),
+            (-4.0, -10.0),
+        ),
+    ];
+    let mcp = [85.0, 90.0, 85.0, 80.0];
+    let pip = [95.0, 100.0, 100.0, 95.0];
+    for (k, f) in Finger::ALL.into_iter().enumerate() {
+        let (m, p) = (mcp[k], pip[k]);
+        v.push(plan(
+            JointId::Mcp(f),
+            Flexion,
+            (-10.0, m),
+            0.85,
+            (0.45 * m, m),
+            (-4.0, -10.0),
+        ));
+        v.push(plan(
+            JointId::Mcp(f),
+            Abduction,
+            (-15.0, 15.0),
+            0.5,
+            (6.0, 15.0),
+            (-6.0, -15.0),
+        ));
+        v.push(plan(
+            JointId::Pip(f),
+            Flexion,
+            (-10.0, p),
+            0.85,
+            (0.45 * p, p),
+            (-4.0, -10.0),
+        ));
+        // On top of half the PIP's flexion.
+        v.push(plan(
+            JointId::Dip(f),
+            Flexion,
+            (-10.0, 70.0),
+            0.7,
+            (8.0, 20.0),
+            (-3.0, -8.0),
+        ));
+    }
+    v
+}
+
+/// The times at which a degree of freedom's range is checked: the
+/// [`grid_times`] and then the midpoint of every excursion inside [0, `end`].
+fn check_times(excursions: &[Excursion], end: f64) -> Vec<f64> {
+    let mut times = grid_times(end);
+    times.extend(
+        excursions
+            .iter()
+            .map(|e| 0.5 * (e.start_s + e.end_s))
+            .filter(|t| *t >= 0.0 && *t <= end),
+    );
+    times
+}
+
+/// Every 10 ms over [0, `end`] (at most 100 001 times), in order.
+fn grid_times(end: f64) -> Vec<f64> {
+    let mut times = vec![0.0];
+    if end.is_finite() && end > 0.0 {
+        let n = ((end / 0.01).ceil() as usize).clamp(1, 100_000);
+        times.extend((1..=n).map(|i| end * i as f64 / n as f64));
+    }
+    times
+}
+
+/// Clamps the peaks of `own`, in order, so that their sum with `carried`
+/// stays in [lo, hi] at every [`check_times`] time: each peak is clamped to
+/// what the excursions before it (and `carried`, assumed in range) leave.
+fn fit_in_range(own: &mut [Excursion], carried: &[Excursion], lo: f64, hi: f64, end: f64) {
+    let all: Vec<Excursion> = carried.iter().chain(own.iter()).copied().collect();
+    let times = check_times(&all, end);
+    let mut placed: Vec<Excursion> = carried.to_vec();
+    for e in own.iter_mut() {
+        let shape = Excursion {
+            peak_deg: 1.0,
+            ..*e
+        };
+        let (mut p_lo, mut p_hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for &t in &times {
+            let w = shape.at(t);
+            if w <= 1e-9 {
+                continue;
+            }
+            let rest: f64 = placed.iter().map(|x| x.at(t)).sum();
+            p_lo = p_lo.max((lo - rest) / w);
+            p_hi = p_hi.min((hi - rest) / w);
+        }
+        e.peak_deg = if p_lo <= p_hi {
+            e.peak_deg.clamp(p_lo, p_hi)
+        } else {
+            0.0
+        };
+        placed.push(*e);
     }
 }
 
@@ -1130,7 +1744,13 @@ pub fn simulate(
         for (a, g) in true_angles.iter().zip(&geometry) {
             let mut r = UnitQuaternion::from_axis_angle(&g.flexion, a.flexion_deg[j].to_radians());
             if let (Some(axis), Some(abd)) = (g.abduction, &a.abduction_deg) {
-                r = UnitQuaternion::from_axis_angle(&axis, abd[j].to_radians()) * r;
+                let r_abd = UnitQuaternion::from_axis_angle(&axis, abd[j].to_radians());
+                r = match g.parent_axis {
+                    // Abduction fixed in the parent, flexion carried by the child.
+                    Dof::Abduction => r_abd * r,
+                    // Flexion fixed in the parent, abduction carried by the child.
+                    Dof::Flexion => r * r_abd,
+                };
             }
             let parent = pose[seg_index(a.joint.parent())];
             pose[seg_index(a.joint.child())] = parent * Isometry3::rotation_wrt_point(r, g.center);
@@ -1294,10 +1914,19 @@ fn truth(
             .ok_or_else(|| request(format!("virtual hand: joint {j} is missing")))?;
         let parent = frame_of(j.parent())?;
         let center = f0.point(j.parent(), &g.center);
-        // The flexion axis is carried by the child, the abduction axis fixed in the parent.
-        let flexion = f0.axis(j.child(), &g.flexion);
-        let abduction = g.abduction.map(|a| f0.axis(j.parent(), &a));
+        // The axis fixed in the parent is seen from the parent, the other from
+        // the child (at frame 0 both segments give the same lab directions).
+        let (flexion_seg, abduction_seg) = match g.parent_axis {
+            Dof::Abduction => (j.child(), j.parent()),
+            Dof::Flexion => (j.parent(), j.child()),
+        };
+        let flexion = f0.axis(flexion_seg, &g.flexion);
+        let abduction = g.abduction.map(|a| f0.axis(abduction_seg, &a));
         let y = match (abduction, hand.far_end(j.child())) {
+            // Made orthogonal to the flexion axis when the axes are not (a tilted TM).
+            (Some(a), _) if a.dot(&flexion).abs() > 1e-12 => {
+                unit(a.into_inner() - flexion.into_inner() * a.dot(&flexion))
+            }
             (Some(a), _) => a,
             (None, Some(end)) => {
                 let d = f0.point(j.child(), &end) - center;

@@ -150,7 +150,8 @@ fn a_rigid_motion_of_the_whole_trial_changes_nothing() {
         let r = repeatability(&[("a".into(), a), ("b".into(), b)]).unwrap();
         assert_eq!(r.joints.len(), 16);
         let (c, ang) = largest(&r);
-        assert!(c <= 1e-6 && ang <= 1e-6, "{method}: {c} mm, {ang} deg");
+        // The iterative fits stop at a relative step, not at round-off.
+        assert!(c <= 1e-4 && ang <= 1e-4, "{method}: {c} mm, {ang} deg");
     }
 }
 

@@ -684,3 +684,557 @@ fn a_varied_motion_keeps_its_order_its_rest_pose_and_its_bounds() {
         assert!(standard.varied(&bad, 1).is_err(), "{bad:?}");
     }
 }
+
+// ---------------------------------------------------------------------------
+// The coupled motion, the two conventions of 2-DoF joints, tilted TM axes and
+// varied subjects.
+
+/// Every degree of freedom: (joint, dof).
+fn all_dofs() -> Vec<(JointId, Dof)> {
+    let mut v: Vec<(JointId, Dof)> = JointId::all()
+        .into_iter()
+        .map(|j| (j, Dof::Flexion))
+        .collect();
+    v.extend(
+        JointId::all()
+            .into_iter()
+            .filter(|j| j.dof() == 2)
+            .map(|j| (j, Dof::Abduction)),
+    );
+    v
+}
+
+/// The physiological range of every degree of freedom, degrees.
+fn limits(j: JointId, dof: Dof) -> (f64, f64) {
+    let k = |f: Finger| Finger::ALL.iter().position(|x| *x == f).unwrap();
+    match (j, dof) {
+        (JointId::Wrist, Dof::Flexion) => (-40.0, 50.0),
+        (JointId::Wrist, Dof::Abduction) => (-25.0, 15.0),
+        (JointId::ThumbTm, Dof::Flexion) => (-20.0, 30.0),
+        (JointId::ThumbTm, Dof::Abduction) => (-20.0, 25.0),
+        (JointId::ThumbMcp, _) => (-10.0, 40.0),
+        (JointId::ThumbIp, _) => (-10.0, 70.0),
+        (JointId::Mcp(f), Dof::Flexion) => (-10.0, [85.0, 90.0, 85.0, 80.0][k(f)]),
+        (JointId::Mcp(_), Dof::Abduction) => (-15.0, 15.0),
+        (JointId::Pip(f), _) => (-10.0, [95.0, 100.0, 100.0, 95.0][k(f)]),
+        (JointId::Dip(_), _) => (-10.0, 70.0),
+    }
+}
+
+/// A clean 100 Hz trial of `hand` doing `motion`.
+fn trial_of(hand: &VirtualHand, motion: HandMotion) -> SimTrial {
+    let opts = SimOptions {
+        motion,
+        ..clean_opts()
+    };
+    simulate(hand, &opts, &Protocol::paper42(hand.side)).unwrap()
+}
+
+/// The angle series of one degree of freedom.
+fn series(t: &SimTrial, j: JointId, dof: Dof) -> &[f64] {
+    let (flex, abd) = angles_of(t, j);
+    match dof {
+        Dof::Flexion => flex,
+        Dof::Abduction => abd.unwrap(),
+    }
+}
+
+/// |velocity| of a 100 Hz series, deg/s (central differences, one-sided at the ends).
+fn speed(s: &[f64]) -> Vec<f64> {
+    let n = s.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (i.saturating_sub(1), (i + 1).min(n - 1));
+            ((s[b] - s[a]) * 100.0 / (b - a) as f64).abs()
+        })
+        .collect()
+}
+
+/// A degree of freedom "moves" at a frame when its speed exceeds this, deg/s.
+const MOVING_DEG_S: f64 = 2.0;
+
+/// Per 1 s window (one every 0.1 s): how many degrees of freedom move in it at all.
+fn moving_per_window(t: &SimTrial) -> Vec<usize> {
+    let speeds: Vec<Vec<f64>> = all_dofs()
+        .into_iter()
+        .map(|(j, d)| speed(series(t, j, d)))
+        .collect();
+    let n = speeds[0].len();
+    (0..n.saturating_sub(100))
+        .step_by(10)
+        .map(|w| {
+            speeds
+                .iter()
+                .filter(|s| s[w..w + 100].iter().any(|v| *v > MOVING_DEG_S))
+                .count()
+        })
+        .collect()
+}
+
+/// The windows of [`moving_per_window`] in which at most one degree of freedom moves.
+fn lonely_windows(t: &SimTrial) -> Vec<usize> {
+    moving_per_window(t)
+        .into_iter()
+        .enumerate()
+        .filter(|(_, n)| *n <= 1)
+        .map(|(w, _)| w * 10)
+        .collect()
+}
+
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
+    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
+    cov / (va * vb).sqrt()
+}
+
+#[test]
+fn coupled_motion_starts_at_rest_and_is_seeded() {
+    for seed in [1, 2, 3, 99] {
+        let m = HandMotion::coupled(seed);
+        assert_eq!(m.nominal_duration_s, 15.0);
+        assert_eq!(
+            m,
+            HandMotion::coupled(seed),
+            "seed {seed}: not deterministic"
+        );
+        for (j, dof) in all_dofs() {
+            assert_eq!(m.angle_deg(j, dof, 0.0), 0.0, "seed {seed} {j} {dof:?}");
+            let mine: Vec<_> = m
+                .excursions
+                .iter()
+                .filter(|e| e.joint == j && e.dof == dof)
+                .collect();
+            assert!(
+                mine.len() >= 6,
+                "seed {seed} {j} {dof:?}: {} excursions",
+                mine.len()
+            );
+            for e in &mine {
+                assert!(0.0 <= e.start_s && e.start_s < e.end_s, "{e:?}");
+            }
+            // The excursions cover the whole trial.
+            let first = mine.iter().map(|e| e.start_s).fold(f64::INFINITY, f64::min);
+            let last = mine.iter().map(|e| e.end_s).fold(0.0, f64::max);
+            assert!(first <= 0.2 && last >= 15.0, "{j} {dof:?}: {first}..{last}");
+        }
+    }
+    assert_ne!(HandMotion::coupled(1), HandMotion::coupled(2));
+    let t = trial_of(&VirtualHand::adult_male_right(), HandMotion::coupled(4));
+    for a in &t.true_angles {
+        assert_eq!(a.flexion_deg[0], 0.0, "{}", a.joint);
+        if let Some(abd) = &a.abduction_deg {
+            assert_eq!(abd[0], 0.0, "{}", a.joint);
+        }
+    }
+    // Frame 0 is the rest pose: the same markers as the phased motion's.
+    let phased = clean(Side::Right);
+    for (a, b) in t.markers.points.iter().zip(&phased.markers.points) {
+        assert_eq!(a[0], b[0]);
+    }
+    assert_eq!(t.truth, phased.truth);
+}
+
+#[test]
+fn coupled_motion_keeps_every_dof_moving_together() {
+    // The check can fail: the phased motion moves one DoF at a time.
+    let phased = clean(Side::Right);
+    assert!(
+        !lonely_windows(&phased).is_empty(),
+        "the phased motion moves DoFs alone"
+    );
+    let hand = VirtualHand::adult_male_right();
+    for seed in [1, 2, 3] {
+        let t = trial_of(&hand, HandMotion::coupled(seed));
+        for (j, dof) in all_dofs() {
+            let v = speed(series(&t, j, dof));
+            let moving = v.iter().filter(|x| **x > MOVING_DEG_S).count() as f64 / v.len() as f64;
+            assert!(
+                moving >= 0.8,
+                "seed {seed} {j} {dof:?}: moving in {:.0}% of the frames",
+                100.0 * moving
+            );
+        }
+        let lonely = lonely_windows(&t);
+        assert!(
+            lonely.is_empty(),
+            "seed {seed}: windows at frames {lonely:?}"
+        );
+        // Far from alone: in every 1 s window nearly every DoF moves.
+        let fewest = moving_per_window(&t).into_iter().min().unwrap();
+        assert!(
+            fewest >= 18,
+            "seed {seed}: a window where only {fewest} of 22 DoFs move"
+        );
+        let wrist = correlation(
+            series(&t, JointId::Wrist, Dof::Flexion),
+            series(&t, JointId::Wrist, Dof::Abduction),
+        );
+        assert!(
+            wrist < -0.3,
+            "seed {seed}: wrist flexion/deviation correlation {wrist}"
+        );
+    }
+}
+
+#[test]
+fn coupled_motion_stays_physiological_and_range_deg_is_its_range() {
+    let hand = VirtualHand::adult_male_right();
+    for seed in [1, 2, 3, 5, 8, 13] {
+        let m = HandMotion::coupled(seed);
+        let t = trial_of(&hand, m.clone());
+        for (j, dof) in all_dofs() {
+            let s = series(&t, j, dof);
+            let lo = s.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let (min, max) = limits(j, dof);
+            assert!(
+                min <= lo && hi <= max,
+                "seed {seed} {j} {dof:?}: {lo}..{hi} outside {min}..{max}"
+            );
+            // range_deg is the range of the motion over [0, 15] s, sampled finely...
+            let (want_lo, want_hi) = m.range_deg(j, dof);
+            let fine: Vec<f64> = (0..=15_000)
+                .map(|i| m.angle_deg(j, dof, i as f64 * 1e-3))
+                .collect();
+            let fine_lo = fine.iter().copied().fold(0.0, f64::min);
+            let fine_hi = fine.iter().copied().fold(0.0, f64::max);
+            assert!(
+                (fine_lo - want_lo).abs() < 0.01 && (fine_hi - want_hi).abs() < 0.01,
+                "seed {seed} {j} {dof:?}: sampled {fine_lo}..{fine_hi}, range_deg {want_lo}..{want_hi}"
+            );
+            // ...and holds the trial's frames (0 to 14.99 s), which come close to it.
+            assert!(
+                want_lo - 1e-9 <= lo && hi <= want_hi + 1e-9,
+                "seed {seed} {j} {dof:?}: trial {lo}..{hi}, range_deg {want_lo}..{want_hi}"
+            );
+            assert!(
+                (lo.min(0.0) - want_lo).abs() < 0.5 && (hi.max(0.0) - want_hi).abs() < 0.5,
+                "seed {seed} {j} {dof:?}: trial {lo}..{hi}, range_deg {want_lo}..{want_hi}"
+            );
+            // Every DoF sweeps a good part of its range.
+            assert!(
+                hi - lo >= 0.4 * (max - min),
+                "seed {seed} {j} {dof:?}: {lo}..{hi}"
+            );
+        }
+    }
+}
+
+#[test]
+fn range_deg_samples_overlapping_excursions() {
+    use handkin::virtual_hand::Excursion;
+    let e = |start_s, end_s, peak_deg| Excursion {
+        joint: JointId::Wrist,
+        dof: Dof::Flexion,
+        start_s,
+        end_s,
+        peak_deg,
+    };
+    // Two overlapping 40° excursions: the sum exceeds either peak.
+    let m = HandMotion {
+        nominal_duration_s: 4.0,
+        excursions: vec![e(0.0, 2.0, 40.0), e(0.5, 2.5, 40.0), e(2.0, 4.0, -10.0)],
+    };
+    let (lo, hi) = m.range_deg(JointId::Wrist, Dof::Flexion);
+    let sampled: Vec<f64> = (0..=40_000)
+        .map(|i| m.angle_deg(JointId::Wrist, Dof::Flexion, i as f64 * 1e-4))
+        .collect();
+    let want_hi = sampled.iter().copied().fold(0.0, f64::max);
+    let want_lo = sampled.iter().copied().fold(0.0, f64::min);
+    assert!(want_hi > 60.0, "{want_hi}");
+    assert!((hi - want_hi).abs() < 0.01, "{hi} vs {want_hi}");
+    assert!((lo - want_lo).abs() < 0.01, "{lo} vs {want_lo}");
+    assert_eq!(m.range_deg(JointId::Wrist, Dof::Abduction), (0.0, 0.0));
+}
+
+/// `hand` with every 2-DoF joint fixing `dof` in its parent.
+fn with_parent_axis(mut hand: VirtualHand, dof: Dof) -> VirtualHand {
+    for g in hand.joints.values_mut() {
+        if g.abduction.is_some() {
+            g.parent_axis = dof;
+        }
+    }
+    hand
+}
+
+/// The check of `child_turns_about_the_true_axes_by_the_true_angles`, for
+/// any hand and either convention, on every `step`th frame.
+fn check_child_turns(t: &SimTrial, hand: &VirtualHand, step: usize) {
+    for j in JointId::all().into_iter().filter(|j| has_frame(j.child())) {
+        let truth = &t.truth.joints[&j.id()];
+        let flex = Unit::new_normalize(v3(truth.axes.flexion));
+        let abd = truth.axes.abduction.map(|a| Unit::new_normalize(v3(a)));
+        let (theta, phi) = angles_of(t, j);
+        for f in (0..t.markers.n_frames()).step_by(step) {
+            let rel =
+                motion(&t.markers, j.parent(), f).inverse() * motion(&t.markers, j.child(), f);
+            let r_flex = UnitQuaternion::from_axis_angle(&flex, theta[f].to_radians());
+            let want = match (abd, phi) {
+                (Some(abd), Some(phi)) => {
+                    let r_abd = UnitQuaternion::from_axis_angle(&abd, phi[f].to_radians());
+                    match hand.joints[&j].parent_axis {
+                        Dof::Abduction => r_abd * r_flex,
+                        Dof::Flexion => r_flex * r_abd,
+                    }
+                }
+                _ => r_flex,
+            };
+            let err = rel.rotation.angle_to(&want).to_degrees();
+            assert!(err < 1e-6, "{j} frame {f}: {err}°");
+        }
+    }
+}
+
+#[test]
+fn the_two_conventions_differ_only_once_both_dofs_move() {
+    let abd_first = VirtualHand::adult_male_right();
+    assert!(
+        abd_first
+            .joints
+            .values()
+            .all(|g| g.parent_axis == Dof::Abduction)
+    );
+    let flex_first = with_parent_axis(abd_first.clone(), Dof::Flexion);
+    let a = trial_of(&abd_first, HandMotion::coupled(6));
+    let b = trial_of(&flex_first, HandMotion::coupled(6));
+    assert_eq!(a.truth, b.truth, "the same truth at frame 0");
+    assert_eq!(a.true_angles, b.true_angles);
+    for (p, q) in a.markers.points.iter().zip(&b.markers.points) {
+        assert_eq!(p[0], q[0], "the same markers at frame 0");
+    }
+    // Later, the distal segments of every 2-DoF joint are elsewhere.
+    for seg in [
+        SegmentId::Dorsum,
+        SegmentId::ThumbMc,
+        SegmentId::Pp(Finger::Index),
+        SegmentId::Pp(Finger::Little),
+    ] {
+        let far = (0..a.markers.n_frames())
+            .map(|f| {
+                seg_markers(&a.markers, seg, f)
+                    .iter()
+                    .zip(seg_markers(&b.markers, seg, f))
+                    .map(|(p, q)| (p - q).norm())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        assert!(far > 0.5, "{seg}: the conventions differ by {far} mm only");
+    }
+    // Each turns its child as it says, about the truth's axes.
+    check_child_turns(&a, &abd_first, 7);
+    check_child_turns(&b, &flex_first, 7);
+    // The phased motion moves a joint's two DoFs together only at the TM and in the fist.
+    let phased =
+        |h: &VirtualHand| simulate(h, &clean_opts(), &Protocol::paper42(Side::Right)).unwrap();
+    assert_ne!(phased(&abd_first).markers, phased(&flex_first).markers);
+}
+
+#[test]
+fn tilted_tm_axes_are_the_truths() {
+    let hand = VirtualHand::adult_male_right().with_tm_axes_angle(75.0);
+    let g = hand.joints[&JointId::ThumbTm];
+    let rest = VirtualHand::adult_male_right();
+    let g0 = rest.joints[&JointId::ThumbTm];
+    assert_eq!(g.center, g0.center);
+    assert_eq!(g.flexion, g0.flexion);
+    let (f, a) = (g.flexion.into_inner(), g.abduction.unwrap().into_inner());
+    assert!((f.angle(&a).to_degrees() - 75.0).abs() < 1e-9);
+    // Turned about the common normal: the normal is unchanged.
+    let n0 = f.cross(&g0.abduction.unwrap()).normalize();
+    assert!((f.cross(&a).normalize() - n0).norm() < 1e-12);
+    // Only the TM changed.
+    for (j, g) in &hand.joints {
+        if *j != JointId::ThumbTm {
+            assert_eq!(*g, rest.joints[j]);
+        }
+    }
+    assert_eq!(
+        VirtualHand::adult_male_right().with_tm_axes_angle(90.0),
+        rest
+    );
+    for side in [Side::Right, Side::Left] {
+        let h = if side == Side::Left {
+            hand.mirrored()
+        } else {
+            hand.clone()
+        };
+        let t = trial_of(&h, HandMotion::coupled(2));
+        let tm = &t.truth.joints["thumb_tm"];
+        let (tf, ta) = (v3(tm.axes.flexion), v3(tm.axes.abduction.unwrap()));
+        let angle = tf.angle(&ta).to_degrees();
+        assert!(
+            (angle - 75.0).abs() < 1e-9,
+            "{side:?}: truth axes {angle}° apart"
+        );
+        let (pf, pa) = (
+            v3(tm.axes_in_parent.flexion),
+            v3(tm.axes_in_parent.abduction.unwrap()),
+        );
+        assert!((pf.angle(&pa).to_degrees() - 75.0).abs() < 1e-9);
+        // The functional frame stays orthonormal, y in the plane of the axes.
+        let ff = tm.functional_frame.as_ref().unwrap();
+        let (x, y, z) = (v3(ff.x), v3(ff.y), v3(ff.z));
+        assert!(x.dot(&y).abs() < 1e-12 && (y.norm() - 1.0).abs() < 1e-12);
+        assert!((z - x.cross(&y)).norm() < 1e-12 && y.dot(&ta) > 0.9);
+        if side == Side::Right {
+            check_child_turns(&t, &h, 7);
+        }
+    }
+}
+
+#[test]
+fn subjects_are_seeded_varied_and_plausible() {
+    assert_eq!(VirtualHand::subject(5), VirtualHand::subject(5));
+    let subjects: Vec<VirtualHand> = (0..24).map(VirtualHand::subject).collect();
+    let mut conventions = std::collections::BTreeSet::new();
+    let (mut tilted, mut square) = (0, 0);
+    for (seed, h) in subjects.iter().enumerate() {
+        assert_eq!(h.side, Side::Right);
+        let (l, b) = (h.hand_length_mm, h.hand_breadth_mm);
+        assert!((170.0..=205.0).contains(&l), "subject {seed}: length {l}");
+        assert!(
+            (0.43..=0.49).contains(&(b / l)),
+            "subject {seed}: breadth {b}"
+        );
+        for other in &subjects[seed + 1..] {
+            assert_ne!(h, other);
+            assert_ne!(h.hand_length_mm, other.hand_length_mm);
+        }
+        let nominal = VirtualHand::right_hand(l, b);
+        let angle = |a: &Unit<Vector3<f64>>, b: &Unit<Vector3<f64>>| a.angle(b).to_degrees();
+        for (j, g) in &h.joints {
+            let g0 = nominal.joints[j];
+            assert_eq!(g.center, g0.center);
+            let turned = angle(&g.flexion, &g0.flexion);
+            assert!(turned <= 3.0 + 1e-9, "subject {seed} {j}: turned {turned}°");
+            assert_eq!(g.abduction.is_some(), j.dof() == 2);
+            if let Some(a) = g.abduction {
+                conventions.insert((j.id(), format!("{:?}", g.parent_axis)));
+                let between = angle(&g.flexion, &a);
+                if *j == JointId::ThumbTm {
+                    assert!((70.0 - 1e-9..=90.0 + 1e-9).contains(&between), "{between}");
+                    if (between - 90.0).abs() < 1e-9 {
+                        square += 1;
+                    } else {
+                        tilted += 1;
+                    }
+                } else {
+                    assert!(
+                        (between - 90.0).abs() < 1e-9,
+                        "subject {seed} {j}: {between}°"
+                    );
+                }
+            } else {
+                assert_eq!(g.parent_axis, Dof::Abduction);
+            }
+        }
+        for f in Finger::ALL {
+            let axis = |j| h.joints[&j].flexion;
+            assert!(angle(&axis(JointId::Mcp(f)), &axis(JointId::Pip(f))) < 1e-9);
+            assert!(angle(&axis(JointId::Pip(f)), &axis(JointId::Dip(f))) <= 1.0 + 1e-9);
+        }
+        // Markers: within 1.5 mm per coordinate of their nominal place, still
+        // defining every technical frame with the same signs.
+        for (seg, pts) in &h.markers {
+            let pts0 = &nominal.markers[seg];
+            assert_eq!(pts.len(), pts0.len());
+            for (p, q) in pts.iter().zip(pts0) {
+                assert!((p - q).amax() <= 1.5 + 1e-12, "subject {seed} {seg}");
+            }
+            if pts.len() >= 3 {
+                let frame = principal_frame(pts).unwrap();
+                assert!(
+                    frame.inverse_transform_point(&pts[0]).x > 5.0,
+                    "subject {seed} {seg}"
+                );
+                assert!(
+                    frame.inverse_transform_point(&pts[1]).y > 2.0,
+                    "subject {seed} {seg}"
+                );
+            }
+        }
+        assert!(h.artifact_direction.dot(&Vector3::x()) > 0.99);
+        // Phalanx markers stay on the skin, 4.5–13 mm from their bone.
+        for j in JointId::all()
+            .into_iter()
+            .filter(|j| j.child() != SegmentId::Dorsum)
+        {
+            let start = h.joints[&j].center;
+            let end = h.tips.get(&j.child()).copied().unwrap_or_else(|| {
+                let next = JointId::all().into_iter().find(|k| k.parent() == j.child());
+                h.joints[&next.unwrap()].center
+            });
+            let axis = (end - start).normalize();
+            for m in &h.markers[&j.child()] {
+                let d = m - start;
+                let off = (d - axis * axis.dot(&d)).norm();
+                assert!((4.5..=13.0).contains(&off), "subject {seed} {j}: {off} mm");
+            }
+        }
+    }
+    // Both conventions occur at every 2-DoF joint, and both TM kinds.
+    assert_eq!(conventions.len(), 12, "{conventions:?}");
+    assert!(
+        tilted >= 4 && square >= 4,
+        "{tilted} tilted, {square} square"
+    );
+}
+
+#[test]
+fn a_subjects_coupled_trial_reproduces_its_truth_at_frame_0() {
+    for side in [Side::Right, Side::Left] {
+        let h = VirtualHand::subject(3);
+        let h = if side == Side::Left { h.mirrored() } else { h };
+        let opts = SimOptions {
+            motion: HandMotion::coupled(3),
+            seed: 3,
+            ..clean_opts()
+        };
+        let protocol = Protocol::paper42(side);
+        let t = simulate(&h, &opts, &protocol).unwrap();
+        assert_eq!(
+            t,
+            simulate(&h, &opts, &protocol).unwrap(),
+            "same seeds, same bits"
+        );
+        for seg in SegmentId::all() {
+            let frame_seg = if has_frame(seg) {
+                seg
+            } else {
+                JointId::all()
+                    .into_iter()
+                    .find(|j| j.child() == seg)
+                    .unwrap()
+                    .parent()
+            };
+            let l = t.truth.segments[&frame_seg.id()]
+                .lab_from_segment
+                .as_ref()
+                .unwrap();
+            let lab_from_segment =
+                |p: [f64; 3]| p3(l.origin) + v3(l.x) * p[0] + v3(l.y) * p[1] + v3(l.z) * p[2];
+            let template = &t.truth.segments[&seg.id()].markers;
+            for label in protocol.labels(seg) {
+                let m = t
+                    .markers
+                    .trajectory(t.markers.marker_index(&label).unwrap())[0]
+                    .unwrap();
+                let want = lab_from_segment(template[&label]);
+                assert!((m - want).norm() < 1e-9, "{side:?} {label}: {m} vs {want}");
+            }
+        }
+        if side == Side::Right {
+            check_child_turns(&t, &h, 13);
+        }
+    }
+    // The subject and the motion matter.
+    let a = trial_of(&VirtualHand::subject(3), HandMotion::coupled(3));
+    let b = trial_of(&VirtualHand::subject(4), HandMotion::coupled(3));
+    let c = trial_of(&VirtualHand::subject(3), HandMotion::coupled(4));
+    assert_ne!(a.truth, b.truth);
+    assert_eq!(a.truth, c.truth);
+    assert_ne!(a.markers.points, c.markers.points);
+}
