@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use handkin::calibrate::{
-    CalMethod, CalibrationOptions, HingeAxes, WristAbduction, calibrate_full,
+    BallCenters, CalMethod, CalibrationOptions, HingeAxes, WristAbduction, calibrate_full,
 };
 use handkin::gate::Targets;
 use handkin::model::{ModelJson, Side};
@@ -60,6 +60,10 @@ pub struct CalibrateArgs {
     /// segments' relative rotations) or `markers` (the method's free fit, as the paper).
     #[arg(long, default_value = "rotations")]
     pub hinge_axes: HingeAxes,
+    /// The 2-DoF joints' centres: `poses` (the point fixed in both segments'
+    /// frames, SCoRE) or `markers` (the method's sphere fit, as the paper).
+    #[arg(long, default_value = "poses")]
+    pub ball_centers: BallCenters,
 }
 
 /// Arguments of `handkin protocol`.
@@ -150,6 +154,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         free_tm_angle: a.free_tm_angle,
         wrist_abduction: a.wrist_abduction,
         hinge_axes: a.hinge_axes,
+        ball_centers: a.ball_centers,
     };
     let cal = calibrate_full(&data, &protocol, &opts)
         .with_context(|| format!("handkin calibrate {}", a.file.display()))?;

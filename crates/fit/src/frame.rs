@@ -294,3 +294,72 @@ pub fn express_in_segment(
         .collect();
     Trajectories::new(moving.labels().to_vec(), samples)
 }
+
+/// The point fixed in two tracked frames, by linear least squares over every
+/// frame where both are defined (the symmetrical centre of rotation, SCoRE:
+/// Ehrig, Taylor, Duda and Heller 2006, J Biomech 39:2798–2809): the `c_a` in
+/// `a`'s frame and `c_b` in `b`'s minimising Σₜ ‖A(t) c_a − B(t) c_b‖², where
+/// A and B map each frame to the lab. Returns `c_a` and the RMS of the
+/// residual, mm.
+///
+/// # Errors
+/// [`FitErrorKind::TooFewFrames`] with fewer than [`crate::MIN_FRAMES`] shared
+/// frames; [`FitErrorKind::IllPosed`] when the relative motion does not fix a
+/// point (a hinge, or no motion): the system's smallest singular value is
+/// below 1e-6 of its largest.
+pub fn fit_shared_point(
+    a: &SegmentFrames,
+    b: &SegmentFrames,
+) -> Result<(Point3<f64>, f64), FitError> {
+    let pairs: Vec<(Isometry3<f64>, Isometry3<f64>)> = a
+        .lab_from_segment
+        .iter()
+        .zip(&b.lab_from_segment)
+        .filter_map(|(x, y)| x.zip(*y))
+        .collect();
+    if pairs.len() < crate::MIN_FRAMES {
+        return Err(FitError::new(
+            FitErrorKind::TooFewFrames,
+            format!(
+                "shared point: {} frames with both segments defined, fewer than {}",
+                pairs.len(),
+                crate::MIN_FRAMES
+            ),
+        ));
+    }
+    // Normal equations of the 6 unknowns, accumulated frame by frame.
+    let mut ata = nalgebra::Matrix6::<f64>::zeros();
+    let mut aty = nalgebra::Vector6::<f64>::zeros();
+    for (x, y) in &pairs {
+        let (ra, rb) = (
+            x.rotation.to_rotation_matrix().into_inner(),
+            y.rotation.to_rotation_matrix().into_inner(),
+        );
+        let mut m = nalgebra::Matrix3x6::<f64>::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&ra);
+        m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rb));
+        let rhs = y.translation.vector - x.translation.vector;
+        ata += m.transpose() * m;
+        aty += m.transpose() * rhs;
+    }
+    let svd = ata.svd(true, true);
+    let (smax, smin) = (svd.singular_values.max(), svd.singular_values.min());
+    if smin.is_nan() || smin <= 1e-6 * smax {
+        return Err(FitError::new(
+            FitErrorKind::IllPosed,
+            format!(
+                "shared point: the relative motion does not fix a point (singular values {smin:.3e} of {smax:.3e}): \
+                 a hinge or no motion"
+            ),
+        ));
+    }
+    let s = svd
+        .solve(&aty, 0.0)
+        .map_err(|e| FitError::new(FitErrorKind::Numerical, format!("shared point: {e}")))?;
+    let (ca, cb) = (Point3::new(s[0], s[1], s[2]), Point3::new(s[3], s[4], s[5]));
+    let ss: f64 = pairs
+        .iter()
+        .map(|(x, y)| (x * ca - y * cb).norm_squared())
+        .sum();
+    Ok((ca, (ss / pairs.len() as f64).sqrt()))
+}

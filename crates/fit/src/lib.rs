@@ -66,7 +66,9 @@ pub use data::Trajectories;
 pub use diag::MarkerRadius;
 pub use error::{FitError, FitErrorKind};
 pub use es::{DEFAULT_SEED, EsOptions, EsReport, EsStop};
-pub use frame::{SegmentFrames, express_in_segment, fit_rigid, principal_frame, track_segment};
+pub use frame::{
+    SegmentFrames, express_in_segment, fit_rigid, fit_shared_point, principal_frame, track_segment,
+};
 pub use two_axis::{TwoAxisFit, TwoAxisOptions, fit_two_axis};
 
 /// The fewest present samples a marker needs to take part in a fit.

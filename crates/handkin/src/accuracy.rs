@@ -23,6 +23,10 @@ use crate::model::{FrameJson, JointId, ModelJson, SegmentId};
 pub struct JointError {
     /// Distance of the placed centre from the true one, mm.
     pub center_mm: f64,
+    /// Distance of the placed centre from the true flexion axis's line, mm
+    /// (for a hinge, the part of the error its motion can fix: where along
+    /// the axis the centre lies is a convention, the paper's Fig. 6).
+    pub off_axis_mm: f64,
     /// Angle of the placed flexion axis from the true one, degrees (signed
     /// directions: an axis pointing the wrong way is 180° off).
     pub flexion_deg: f64,
@@ -96,10 +100,13 @@ pub fn placed_errors(model: &ModelJson, truth: &ModelJson) -> BTreeMap<JointId, 
             (Some(a), Some(b)) => Some(angle_deg(&(pose.rotation * vector(&a)), &vector(&b))),
             _ => None,
         };
+        let (tc, tf) = (point(&tj.center), vector(&tj.axes.flexion).normalize());
+        let d = center - tc;
         out.insert(
             j,
             JointError {
-                center_mm: (center - point(&tj.center)).norm(),
+                center_mm: d.norm(),
+                off_axis_mm: (d - tf * tf.dot(&d)).norm(),
                 flexion_deg: angle_deg(&flexion, &vector(&tj.axes.flexion)),
                 abduction_deg: abduction,
             },

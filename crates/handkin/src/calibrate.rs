@@ -62,7 +62,7 @@ use std::str::FromStr;
 use handkin_fit::{
     AxisFit, AxisMethod, AxisOptions, CenterFit, CenterMethod, CenterOptions, DEFAULT_SEED,
     EsOptions, SegmentFrames, Trajectories, TwoAxisFit, TwoAxisOptions, express_in_segment,
-    fit_axis, fit_center, fit_rigid, fit_two_axis, track_segment,
+    fit_axis, fit_center, fit_rigid, fit_shared_point, fit_two_axis, track_segment,
 };
 use handkin_io::MarkerData;
 use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
@@ -163,6 +163,8 @@ pub struct CalibrationOptions {
     pub wrist_abduction: WristAbduction,
     /// Where the PIP and thumb MCP axes' directions come from.
     pub hinge_axes: HingeAxes,
+    /// Where the 2-DoF joints' centres come from.
+    pub ball_centers: BallCenters,
 }
 
 impl Default for CalibrationOptions {
@@ -175,6 +177,7 @@ impl Default for CalibrationOptions {
             free_tm_angle: false,
             wrist_abduction: WristAbduction::Fitted,
             hinge_axes: HingeAxes::Rotations,
+            ball_centers: BallCenters::Poses,
         }
     }
 }
@@ -220,6 +223,42 @@ impl FromStr for HingeAxes {
             .into_iter()
             .find(|m| m.name().eq_ignore_ascii_case(s))
             .ok_or_else(|| format!("unknown hinge axes {s:?} (expected rotations or markers)"))
+    }
+}
+
+/// Where the centre of a 2-DoF joint (wrist, TM, MCP) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum BallCenters {
+    /// The point fixed in both segments' tracked frames, by linear least
+    /// squares over all frames (SCoRE, Ehrig et al. 2006). The default: on the
+    /// coupled virtual hand it is as good or better than the sphere fit for
+    /// every 2-DoF joint, and less moved by the dorsum artefact (DESIGN.md).
+    #[default]
+    Poses,
+    /// The chosen method's sphere fit of the child's markers in the parent's frame (the paper's).
+    Markers,
+}
+
+impl BallCenters {
+    /// Every choice.
+    pub const ALL: [BallCenters; 2] = [Self::Poses, Self::Markers];
+
+    /// The lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Poses => "poses",
+            Self::Markers => "markers",
+        }
+    }
+}
+
+impl FromStr for BallCenters {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| format!("unknown ball centres {s:?} (expected poses or markers)"))
     }
 }
 
@@ -366,6 +405,8 @@ struct Calib<'a> {
     /// Each tracked segment's reference pose (frame 0), fitted over the
     /// reference window ([`reference_window`]).
     pose0: BTreeMap<SegmentId, Isometry3<f64>>,
+    /// Each tracked segment's reference window, frames.
+    windows: BTreeMap<SegmentId, usize>,
     warnings: Vec<String>,
     /// A bootstrap replicate: no residual series or gate checks.
     replicate: bool,
@@ -437,9 +478,14 @@ impl Calib<'_> {
         }
     }
 
-    /// The frames of the reference window.
-    fn window(&self) -> usize {
-        reference_window(self.data.rate_hz, self.data.n_frames())
+    /// What a 2-DoF joint's centre quality says it is.
+    fn center_source(&self) -> &'static str {
+        match self.opts.ball_centers {
+            BallCenters::Poses => {
+                "center: the point fixed in both segments' frames (SCoRE); the sphere fit's diagnostics"
+            }
+            BallCenters::Markers => "center",
+        }
     }
 
     /// The angle between the two axes of a 2-DoF joint, `None` to fit it.
@@ -647,7 +693,7 @@ impl Calib<'_> {
                     sf.lab_from_segment.len()
                 ));
             }
-            let window = self.window();
+            let window = reference_window(t.samples(), segment_noise_sd(&sf), self.data.rate_hz);
             let at_start: Vec<Option<Point3<f64>>> = t
                 .samples()
                 .iter()
@@ -656,6 +702,7 @@ impl Calib<'_> {
             if let Some(p) = fit_rigid(&sf.reference, &at_start) {
                 self.pose0.insert(seg, p);
             }
+            self.windows.insert(seg, window);
             self.frames.insert(seg, sf);
         }
         Ok(())
@@ -678,8 +725,15 @@ impl Calib<'_> {
         let mut warnings = Vec::new();
         let (parent, child) = (joint.parent(), joint.child());
         let t = self.local(child, parent)?;
+        let poses = self.opts.ball_centers == BallCenters::Poses;
         let opts = CenterOptions {
-            method: self.opts.method.center(),
+            // With the centre from the poses, the sphere fit gives only its
+            // diagnostics: the fast deterministic one does.
+            method: if poses {
+                CenterMethod::Geometric
+            } else {
+                self.opts.method.center()
+            },
             es: self.es(joint),
         };
         let context = || {
@@ -708,6 +762,12 @@ impl Calib<'_> {
         };
         for w in &fit.warnings {
             warnings.push(format!("{joint} centre: {w}"));
+        }
+        let mut fit = fit;
+        if poses {
+            let (c, _) = fit_shared_point(&self.frames[&parent], &self.frames[&child])
+                .map_err(|e| Error::fit(context(), e))?;
+            fit.center = c;
         }
         let extras = (!self.replicate).then(|| self.center_extras(joint, &t, &fit));
         Ok((
@@ -915,7 +975,12 @@ impl Calib<'_> {
             let pose = self.pose0(seg);
             return sf.reference.iter().map(|p| pose * p).collect();
         }
-        let window = self.window();
+        // A one-marker segment: its marker smoothed over its parent's window.
+        let window = JointId::all()
+            .into_iter()
+            .find(|j| j.child() == seg)
+            .and_then(|j| self.windows.get(&j.parent()).copied())
+            .unwrap_or(1);
         self.protocol
             .labels(seg)
             .iter()
@@ -1052,21 +1117,76 @@ fn arc_conditioning(t: &Trajectories) -> f64 {
     ev[1] / ev[2]
 }
 
-/// The length of the window at the start of the trial over which the
-/// reference pose is fitted, s.
-pub const REFERENCE_WINDOW_S: f64 = 0.25;
+/// The candidate lengths of the window at the start of the trial over which
+/// a segment's reference pose is fitted, s: the longest over which the
+/// segment's markers follow quadratics in time to within their noise is taken
+/// ([`reference_window`]).
+pub const REFERENCE_WINDOWS_S: [f64; 7] = [0.05, 0.07, 0.1, 0.14, 0.2, 0.28, 0.4];
 
-/// The fewest frames of that window.
-pub const REFERENCE_WINDOW_MIN: usize = 7;
-
-/// The frames of the reference window of a trial of `n` frames at `rate_hz`.
-fn reference_window(rate_hz: f64, n: usize) -> usize {
-    let w = if rate_hz.is_finite() && rate_hz > 0.0 {
-        (REFERENCE_WINDOW_S * rate_hz).round() as usize
-    } else {
-        REFERENCE_WINDOW_MIN
+/// The residual sum of squares of the least-squares quadratic in time through
+/// `(k, y)`, and its degrees of freedom.
+fn quadratic_residual(ks: &[usize], ys: &[f64]) -> Option<(f64, usize)> {
+    if ks.len() < 4 {
+        return None;
+    }
+    let basis = |k: usize| {
+        let x = k as f64;
+        nalgebra::Vector3::new(1.0, x, x * x)
     };
-    w.max(REFERENCE_WINDOW_MIN).min(n)
+    let m = ks.iter().fold(nalgebra::Matrix3::zeros(), |m, &k| {
+        m + basis(k) * basis(k).transpose()
+    });
+    let rhs = ks
+        .iter()
+        .zip(ys)
+        .fold(nalgebra::Vector3::zeros(), |r, (&k, y)| r + basis(k) * *y);
+    let coef = m.try_inverse()? * rhs;
+    let ss = ks
+        .iter()
+        .zip(ys)
+        .map(|(&k, y)| (y - coef.dot(&basis(k))).powi(2))
+        .sum();
+    Some((ss, ks.len() - 3))
+}
+
+/// A segment's reference window, in frames: the longest of
+/// [`REFERENCE_WINDOWS_S`] over which every one of its markers' paths is a
+/// quadratic in time to within the noise `sd` (pooled residual variance at
+/// most sd²·(1 + 3√(2/dof)), a three-sigma bound), so that the smoother's
+/// bias stays below what it removes of the noise; 1 (frame 0 alone) when even
+/// the shortest is not.
+fn reference_window(markers: &[Vec<Option<Point3<f64>>>], sd: f64, rate_hz: f64) -> usize {
+    let n = markers.iter().map(Vec::len).max().unwrap_or(0);
+    let mut best = 1;
+    if !(sd.is_finite() && sd > 0.0 && rate_hz.is_finite() && rate_hz > 0.0) {
+        return best;
+    }
+    for secs in REFERENCE_WINDOWS_S {
+        let w = ((secs * rate_hz).round() as usize).min(n);
+        if w < 5 || w <= best {
+            continue;
+        }
+        let (mut ss, mut dof) = (0.0, 0usize);
+        for m in markers {
+            let ks: Vec<usize> = (0..w).filter(|&k| m[k].is_some()).collect();
+            for axis in 0..3 {
+                let ys: Vec<f64> = ks.iter().filter_map(|&k| m[k].map(|p| p[axis])).collect();
+                if let Some((s, d)) = quadratic_residual(&ks, &ys) {
+                    ss += s;
+                    dof += d;
+                }
+            }
+        }
+        if dof == 0 {
+            continue;
+        }
+        let bound = sd * sd * (1.0 + 3.0 * (2.0 / dof as f64).sqrt());
+        if ss / dof as f64 > bound {
+            break;
+        }
+        best = w;
+    }
+    best
 }
 
 /// Weights `w` over the frames `ks` such that Σ wᵢ yᵢ is the value at frame 0
@@ -1443,7 +1563,7 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
                 flexion: labelled.flexion,
                 abduction: Some(labelled.abduction),
                 distal: d_mcp,
-                quality: vec![center_quality(mcp_fit, "center"), labelled.quality],
+                quality: vec![center_quality(mcp_fit, c.center_source()), labelled.quality],
             },
         );
         solved.insert(
@@ -1513,7 +1633,10 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
             flexion: tm_labelled.flexion,
             abduction: Some(tm_labelled.abduction),
             distal: d_tm,
-            quality: vec![center_quality(&tm_fit, "center"), tm_labelled.quality],
+            quality: vec![
+                center_quality(&tm_fit, c.center_source()),
+                tm_labelled.quality,
+            ],
         },
     );
     solved.insert(
@@ -1580,7 +1703,10 @@ fn solve(c: &Calib) -> Result<Solution, Error> {
             flexion: wrist_labelled.flexion,
             abduction: Some(a_wrist),
             distal: d_wrist,
-            quality: vec![center_quality(&wrist_fit, "center"), wrist_axes_quality],
+            quality: vec![
+                center_quality(&wrist_fit, c.center_source()),
+                wrist_axes_quality,
+            ],
         },
     );
 
@@ -1654,7 +1780,6 @@ fn run_bootstrap(
     };
     let starts: Starts = c.record.lock().map(|r| r.clone()).unwrap_or_default();
     let starts = &starts;
-    let window_sd = window_variance_factor(c.window()).sqrt();
     let replicates: Vec<Result<Replicate, String>> = (0..c.opts.bootstrap)
         .into_par_iter()
         .map(|r| {
@@ -1676,7 +1801,8 @@ fn run_bootstrap(
                 // The reference pose redrawn: the template at frame 0 with fresh
                 // noise of the segment's own size (σ from its template fit), as
                 // much as the reference window's smoother leaves.
-                let sd = segment_noise_sd(sf) * window_sd;
+                let window = c.windows.get(seg).copied().unwrap_or(1);
+                let sd = segment_noise_sd(sf) * window_variance_factor(window).sqrt();
                 let moved: Vec<Option<Point3<f64>>> = sf
                     .reference
                     .iter()
@@ -1702,6 +1828,7 @@ fn run_bootstrap(
                 opts: &rep_opts,
                 frames,
                 pose0: poses,
+                windows: c.windows.clone(),
                 warnings: Vec::new(),
                 replicate: true,
                 starts: Some(starts),
@@ -1800,6 +1927,11 @@ fn noise_bias(
             } else {
                 BTreeMap::new()
             },
+            windows: if frames.is_some() {
+                c.windows.clone()
+            } else {
+                BTreeMap::new()
+            },
             warnings: Vec::new(),
             replicate: true,
             starts: Some(starts),
@@ -1873,6 +2005,10 @@ fn noise_bias(
 /// than the trial's typical noise (the ratio of σ's) is warned about.
 pub const DEFORMATION_RATIO_WARN: f64 = 1.3;
 
+/// A segment whose markers keep to their template within this σ (mm) is not
+/// warned about, whatever the ratio (noise-free data have ratios of round-off).
+pub const DEFORMATION_MIN_MM: f64 = 0.05;
+
 /// Warnings for segments whose markers do not move as one rigid body: σ about
 /// their template well above the median over the segments (see
 /// [`DEFORMATION_RATIO_WARN`]). Skin artefact that moves with the motion biases
@@ -1893,7 +2029,7 @@ fn deformation_warnings(frames: &BTreeMap<SegmentId, SegmentFrames>) -> Vec<Stri
         return Vec::new();
     }
     sds.iter()
-        .filter(|(_, sd)| *sd > DEFORMATION_RATIO_WARN * median)
+        .filter(|(_, sd)| *sd > DEFORMATION_RATIO_WARN * median && *sd > DEFORMATION_MIN_MM)
         .map(|(seg, sd)| {
             let joints: Vec<String> = JointId::all()
                 .into_iter()
@@ -1969,6 +2105,7 @@ pub fn calibrate_full(
         opts,
         frames: BTreeMap::new(),
         pose0: BTreeMap::new(),
+        windows: BTreeMap::new(),
         warnings: data
             .warnings
             .iter()
