@@ -127,3 +127,69 @@ fn hierarchical_decoupling_turns_compound_motion_into_pure_rotation() {
     );
     assert!(fit.rms_mm < 1e-9);
 }
+
+/// Two frames joined at a ball: `parent` moves in the lab, the child turns
+/// about `center` (given in the parent's frame) by two angles.
+fn ball_pair(
+    center: Point3<f64>,
+    child_offset: Isometry3<f64>,
+    hinge_only: bool,
+) -> (handkin_fit::SegmentFrames, handkin_fit::SegmentFrames) {
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for k in 0..200 {
+        let t = k as f64 / 200.0 * std::f64::consts::TAU;
+        let lab_from_parent = Isometry3::from_parts(
+            Translation3::new(100.0 + 20.0 * t.sin(), 50.0 * t.cos(), 900.0),
+            UnitQuaternion::from_euler_angles(0.3 * t.sin(), 0.2, 0.4 * (2.0 * t).cos()),
+        );
+        let (phi, theta) = (
+            0.8 * (2.0 * t).sin(),
+            if hinge_only { 0.0 } else { 0.4 * t.cos() },
+        );
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), phi)
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), theta);
+        let parent_from_child = Isometry3::rotation_wrt_point(turn, center) * child_offset;
+        a.push(Some(lab_from_parent));
+        b.push(Some(lab_from_parent * parent_from_child));
+    }
+    let seg = |lab| handkin_fit::SegmentFrames {
+        reference: shape(),
+        lab_from_segment: lab,
+        rms_mm: 0.0,
+    };
+    (seg(a), seg(b))
+}
+
+#[test]
+fn the_shared_point_of_two_frames_is_the_ball_centre() {
+    let center = Point3::new(12.0, -30.0, 5.0);
+    let offset = Isometry3::from_parts(
+        Translation3::new(15.0, -40.0, 2.0),
+        UnitQuaternion::from_euler_angles(0.5, -0.3, 1.1),
+    );
+    let (a, b) = ball_pair(center, offset, false);
+    let (c, rms) = handkin_fit::fit_shared_point(&a, &b).unwrap();
+    assert!((c - center).norm() < EXACT, "{c}");
+    assert!(rms < EXACT);
+    // A hinge fixes a line, not a point: refused with the numbers.
+    let (a, b) = ball_pair(center, offset, true);
+    let e = handkin_fit::fit_shared_point(&a, &b).unwrap_err();
+    assert_eq!(e.kind(), FitErrorKind::IllPosed, "{e}");
+}
+
+#[test]
+fn a_hinges_direction_comes_from_its_rotations() {
+    let offset = Isometry3::from_parts(
+        Translation3::new(15.0, -40.0, 2.0),
+        UnitQuaternion::from_euler_angles(0.5, -0.3, 1.1),
+    );
+    let (a, b) = ball_pair(Point3::new(1.0, 2.0, 3.0), offset, true);
+    let rel: Vec<_> = a
+        .lab_from_segment
+        .iter()
+        .zip(&b.lab_from_segment)
+        .map(|(p, c)| Some(p.unwrap().rotation.inverse() * c.unwrap().rotation))
+        .collect();
+    let d = handkin_fit::two_axis::fit_hinge_direction(&rel, &Default::default()).unwrap();
+    assert!(d.dot(&Vector3::z()).abs() > 1.0 - 1e-12, "{d:?}");
+}
