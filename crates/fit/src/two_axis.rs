@@ -263,7 +263,7 @@ fn solve(
             };
             let nf = corrected_cost(rs, &nu, &nv, nc, noise);
             if nf.is_finite() && nf <= f {
-                improved = step.norm() > 1e-13;
+                improved = step.norm() > 1e-10 && (f - nf) > 1e-14 * f.abs();
                 u = nu;
                 v = nv;
                 c = nc;
@@ -287,7 +287,7 @@ fn solve(
 }
 
 /// The most Levenberg–Marquardt iterations.
-const MAX_ITERATIONS: usize = 200;
+const MAX_ITERATIONS: usize = 60;
 
 /// The rotation angle of `w`'s projection about `axis`, relative to `reference`.
 fn angle_about(axis: &Vector3<f64>, w: &Vector3<f64>, reference: &Vector3<f64>) -> f64 {

@@ -382,14 +382,7 @@ impl Study {
     }
 }
 
-/// SplitMix64's output function applied to `x + γ` (Steele, Lea and Flood, 2014):
-/// a bijection of u64 whose output bits all depend on all input bits.
-pub fn splitmix64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use crate::seed::splitmix64;
 
 /// The noise seed of one trial: with `m` = [`splitmix64`],
 /// `m(m(m(m(base) ^ experiment.code()) ^ condition.seed_key()) ^ trial)`.
@@ -1051,17 +1044,13 @@ pub mod table2 {
                     .map(|k| (m.center[k] - t.center[k]).powi(2))
                     .sum::<f64>()
                     .sqrt();
-                let fallback = m
-                    .quality
-                    .as_ref()
-                    .and_then(|q| q.as_array())
-                    .is_some_and(|fits| {
-                        fits.iter().any(|f| {
-                            f.get("method")
-                                .and_then(|v| v.as_str())
-                                .is_some_and(|name| name != method.name())
-                        })
-                    });
+                // A fit the method refused, and the geometric fit replaced
+                // (point-only refits are geometric by design, not a fallback).
+                let refused = format!("{}: {} refused the data", j.id(), method.name());
+                let fallback = model
+                    .warnings
+                    .iter()
+                    .any(|w| w.starts_with(&j.id()) && w.contains(&refused[j.id().len()..]));
                 Ok((d, angle_deg(m.axes.flexion, t.axes.flexion), fallback))
             })
             .collect()
@@ -1112,6 +1101,10 @@ pub mod table2 {
                     let opts = CalibrationOptions {
                         method,
                         seed: es_seed(settings.sim_options(t).seed),
+                        // The paper's estimators throughout, so that the
+                        // methods are compared as the paper compares them.
+                        ball_centers: crate::calibrate::BallCenters::Markers,
+                        hinge_axes: crate::calibrate::HingeAxes::Markers,
                         ..CalibrationOptions::default()
                     };
                     let model = calibrate(&sim.markers, &protocol, &opts)

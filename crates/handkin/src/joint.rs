@@ -249,7 +249,7 @@ pub fn center_region(
             .and_then(|tr| estimate_center(&tr, &refit).ok())
             .map(|e| e.center)
     };
-    let mix = crate::experiments::splitmix64;
+    let mix = crate::seed::splitmix64;
     let centres: Vec<Point3<f64>> = (0..replicates)
         .into_par_iter()
         .filter_map(|r| {

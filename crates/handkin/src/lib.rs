@@ -26,6 +26,7 @@ pub mod pose;
 pub mod protocol;
 pub mod repeatability;
 pub mod report;
+pub mod seed;
 pub mod sim;
 pub mod trial;
 pub mod uncertainty;

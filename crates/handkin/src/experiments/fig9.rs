@@ -367,6 +367,9 @@ pub fn run(settings: &Fig9Settings, progress: &(dyn Fn() + Sync)) -> Result<Fig9
             let opts = CalibrationOptions {
                 method: settings.methods[k],
                 seed: es_seed(settings.trial_seed(t)),
+                // The paper's estimators throughout (as Table 2).
+                ball_centers: crate::calibrate::BallCenters::Markers,
+                hinge_axes: crate::calibrate::HingeAxes::Markers,
                 ..CalibrationOptions::default()
             };
             let out = calibrate(&sims[t].markers, &protocol, &opts)

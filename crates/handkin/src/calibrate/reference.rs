@@ -1,0 +1,364 @@
+//! Tracking and the reference pose: the first stage.
+//!
+//! Takes the trial's markers and the protocol; gives every segment with three
+//! or more markers its technical frame in every frame
+//! ([`handkin_fit::track_segment`]) and its reference pose at frame 0, fitted
+//! over the reference window (the longest at the start of the trial over which
+//! the markers follow quadratics in time within their noise:
+//! [`REFERENCE_WINDOWS_S`]). Also here, for the later stages: the segments'
+//! relative rotations and their principal directions and ranges, the carrying
+//! of a joint's fixed points and axis directions from the parent's frame into
+//! the child's by all frames, each segment's marker noise, and the warnings
+//! for segments whose markers do not move as one rigid body.
+
+use std::collections::BTreeMap;
+
+use handkin_fit::{SegmentFrames, fit_rigid, track_segment};
+use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+
+use crate::error::{Error, ErrorKind};
+use crate::model::{JointId, SegmentId};
+use crate::protocol::min_markers;
+
+use super::{Calib, joint_name};
+
+impl Calib<'_> {
+    /// `p`, a point that `joint` leaves in place (its centre, or a point of its
+    /// hinge axis), from the parent's frame into the child's: the mean over
+    /// every frame where both are defined of `child_from_parent(t) · p`.
+    pub(super) fn carry_point(&self, joint: JointId, p: &Point3<f64>) -> Point3<f64> {
+        let (pf, cf) = (&self.frames[&joint.parent()], &self.frames[&joint.child()]);
+        let (mut sum, mut n) = (Vector3::zeros(), 0usize);
+        for (a, b) in pf.lab_from_segment.iter().zip(&cf.lab_from_segment) {
+            if let (Some(a), Some(b)) = (a, b) {
+                sum += b.inverse_transform_point(&(a * p)).coords;
+                n += 1;
+            }
+        }
+        if n == 0 {
+            let rel = self.pose0(joint.child()).inverse() * self.pose0(joint.parent());
+            return rel * p;
+        }
+        Point3::from(sum / n as f64)
+    }
+
+    /// `d`, the direction of `joint`'s hinge axis, from the parent's frame into
+    /// the child's: the mean over every frame of `child_from_parent(t) · d`.
+    pub(super) fn carry_direction(
+        &self,
+        joint: JointId,
+        d: &Unit<Vector3<f64>>,
+    ) -> Unit<Vector3<f64>> {
+        let (pf, cf) = (&self.frames[&joint.parent()], &self.frames[&joint.child()]);
+        let mut sum = Vector3::zeros();
+        for (a, b) in pf.lab_from_segment.iter().zip(&cf.lab_from_segment) {
+            if let (Some(a), Some(b)) = (a, b) {
+                sum += b.rotation.inverse() * (a.rotation * d.into_inner());
+            }
+        }
+        if sum.norm() < 1e-12 {
+            let rel =
+                self.pose0(joint.child()).rotation.inverse() * self.pose0(joint.parent()).rotation;
+            return Unit::new_normalize(rel * d.into_inner());
+        }
+        Unit::new_normalize(sum)
+    }
+
+    pub(super) fn track(&mut self) -> Result<(), Error> {
+        for seg in SegmentId::all() {
+            if min_markers(seg) < 3 {
+                continue;
+            }
+            let labels = self.protocol.labels(seg);
+            let t = self.select(seg)?;
+            let mut sf = track_segment(&t).map_err(|e| {
+                Error::fit(
+                    format!("{}: segment {seg} ({})", self.source(), labels.join(",")),
+                    e,
+                )
+            })?;
+            if seg == SegmentId::Forearm {
+                let mid = Point3::from((sf.reference[0].coords + sf.reference[1].coords) / 2.0);
+                sf = sf.with_origin(&mid);
+            }
+            if sf.lab_from_segment[0].is_none() {
+                return Err(Error::new(
+                    ErrorKind::Fit,
+                    format!(
+                        "{}: segment {seg} is not defined at frame 0, the reference pose: fewer than three of {} are present there",
+                        self.source(),
+                        labels.join(",")
+                    ),
+                ));
+            }
+            let undefined = sf.undefined_frames();
+            if undefined > 0 {
+                self.warnings.push(format!(
+                    "segment {seg}: undefined in {undefined} of {} frames (fewer than three markers); those frames are skipped",
+                    sf.lab_from_segment.len()
+                ));
+            }
+            let window = reference_window(t.samples(), segment_noise_sd(&sf), self.data.rate_hz);
+            let at_start: Vec<Option<Point3<f64>>> = t
+                .samples()
+                .iter()
+                .map(|m| smoothed_at_start(m, window))
+                .collect();
+            if let Some(p) = fit_rigid(&sf.reference, &at_start) {
+                self.pose0.insert(seg, p);
+            }
+            self.windows.insert(seg, window);
+            self.frames.insert(seg, sf);
+        }
+        Ok(())
+    }
+}
+
+/// The child's rotation relative to the parent, `parent_from_child`, in every
+/// frame where both segments are defined.
+pub(super) fn relative_rotations(
+    parent: &SegmentFrames,
+    child: &SegmentFrames,
+) -> Vec<Option<UnitQuaternion<f64>>> {
+    parent
+        .lab_from_segment
+        .iter()
+        .zip(&child.lab_from_segment)
+        .map(|(p, c)| match (p, c) {
+            (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The rotation vectors of the child relative to the parent, about the mean
+/// of all the frames' relative rotations (never one frame's), in the parent's frame.
+pub(super) fn rotation_vectors(
+    parent: &SegmentFrames,
+    child: &SegmentFrames,
+) -> Vec<Option<Vector3<f64>>> {
+    let rel = relative_rotations(parent, child);
+    let mats: Vec<nalgebra::Matrix3<f64>> = rel
+        .iter()
+        .flatten()
+        .map(|q| q.to_rotation_matrix().into_inner())
+        .collect();
+    if mats.is_empty() {
+        return vec![None; rel.len()];
+    }
+    let mean = UnitQuaternion::from_matrix(&handkin_fit::two_axis::mean_rotation(&mats));
+    rel.iter()
+        .map(|r| r.map(|r| (r * mean.inverse()).scaled_axis()))
+        .collect()
+}
+
+/// The principal directions of the rotation vectors (their uncentred scatter), largest first.
+fn principal_rotation_directions(omegas: &[Option<Vector3<f64>>]) -> [Vector3<f64>; 3] {
+    let mut m = nalgebra::Matrix3::zeros();
+    for w in omegas.iter().flatten() {
+        m += w * w.transpose();
+    }
+    let eig = nalgebra::SymmetricEigen::new(m);
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    idx.map(|k| eig.eigenvectors.column(k).into_owned())
+}
+
+/// The child's rotation relative to the parent along its two principal
+/// directions: (e1, e2, range along e1, range along e2), ranges in degrees
+/// between the 1st and 99th percentiles (as `rom_deg`, DESIGN.md). `None`
+/// without two frames where both segments are defined.
+pub(super) fn rotation_ranges(
+    parent: &SegmentFrames,
+    child: &SegmentFrames,
+) -> Option<(Vector3<f64>, Vector3<f64>, f64, f64)> {
+    let omegas = rotation_vectors(parent, child);
+    if omegas.iter().flatten().count() < 2 {
+        return None;
+    }
+    let [e1, e2, _] = principal_rotation_directions(&omegas);
+    let range = |e: &Vector3<f64>| {
+        let mut v: Vec<f64> = omegas.iter().flatten().map(|w| w.dot(e)).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        (at(0.99) - at(0.01)).to_degrees()
+    };
+    Some((e1, e2, range(&e1), range(&e2)))
+}
+
+/// The candidate lengths of the window at the start of the trial over which
+/// a segment's reference pose is fitted, s: the longest over which the
+/// segment's markers follow quadratics in time to within their noise is taken
+/// (see `reference_window`).
+pub const REFERENCE_WINDOWS_S: [f64; 7] = [0.05, 0.07, 0.1, 0.14, 0.2, 0.28, 0.4];
+
+/// The residual sum of squares of the least-squares quadratic in time through
+/// `(k, y)`, and its degrees of freedom.
+fn quadratic_residual(ks: &[usize], ys: &[f64]) -> Option<(f64, usize)> {
+    if ks.len() < 4 {
+        return None;
+    }
+    let basis = |k: usize| {
+        let x = k as f64;
+        nalgebra::Vector3::new(1.0, x, x * x)
+    };
+    let m = ks.iter().fold(nalgebra::Matrix3::zeros(), |m, &k| {
+        m + basis(k) * basis(k).transpose()
+    });
+    let rhs = ks
+        .iter()
+        .zip(ys)
+        .fold(nalgebra::Vector3::zeros(), |r, (&k, y)| r + basis(k) * *y);
+    let coef = m.try_inverse()? * rhs;
+    let ss = ks
+        .iter()
+        .zip(ys)
+        .map(|(&k, y)| (y - coef.dot(&basis(k))).powi(2))
+        .sum();
+    Some((ss, ks.len() - 3))
+}
+
+/// A segment's reference window, in frames: the longest of
+/// [`REFERENCE_WINDOWS_S`] over which every one of its markers' paths is a
+/// quadratic in time to within the noise `sd` (pooled residual variance at
+/// most sd²·(1 + 3√(2/dof)), a three-sigma bound), so that the smoother's
+/// bias stays below what it removes of the noise; 1 (frame 0 alone) when even
+/// the shortest is not.
+fn reference_window(markers: &[Vec<Option<Point3<f64>>>], sd: f64, rate_hz: f64) -> usize {
+    let n = markers.iter().map(Vec::len).max().unwrap_or(0);
+    let mut best = 1;
+    if !(sd.is_finite() && sd > 0.0 && rate_hz.is_finite() && rate_hz > 0.0) {
+        return best;
+    }
+    for secs in REFERENCE_WINDOWS_S {
+        let w = ((secs * rate_hz).round() as usize).min(n);
+        if w < 5 || w <= best {
+            continue;
+        }
+        let (mut ss, mut dof) = (0.0, 0usize);
+        for m in markers {
+            let ks: Vec<usize> = (0..w).filter(|&k| m[k].is_some()).collect();
+            for axis in 0..3 {
+                let ys: Vec<f64> = ks.iter().filter_map(|&k| m[k].map(|p| p[axis])).collect();
+                if let Some((s, d)) = quadratic_residual(&ks, &ys) {
+                    ss += s;
+                    dof += d;
+                }
+            }
+        }
+        if dof == 0 {
+            continue;
+        }
+        let bound = sd * sd * (1.0 + 3.0 * (2.0 / dof as f64).sqrt());
+        if ss / dof as f64 > bound {
+            break;
+        }
+        best = w;
+    }
+    best
+}
+
+/// Weights `w` over the frames `ks` such that Σ wᵢ yᵢ is the value at frame 0
+/// of the least-squares quadratic in time through the samples yᵢ (a linear
+/// smoother); `None` with fewer than four frames.
+fn endpoint_weights(ks: &[usize]) -> Option<Vec<f64>> {
+    if ks.len() < 4 {
+        return None;
+    }
+    let basis = |k: usize| {
+        let x = k as f64;
+        nalgebra::Vector3::new(1.0, x, x * x)
+    };
+    let m = ks.iter().fold(nalgebra::Matrix3::zeros(), |m, &k| {
+        m + basis(k) * basis(k).transpose()
+    });
+    let inv = m.try_inverse()?;
+    // value at 0 = e₀ᵀ M⁻¹ Σ b(k) y_k.
+    let row = inv.row(0).into_owned();
+    Some(ks.iter().map(|&k| (row * basis(k))[0]).collect())
+}
+
+/// A marker's position at frame 0 from its samples over the first `window`
+/// frames (the quadratic of [`endpoint_weights`]), or its frame-0 sample
+/// when too few are present.
+pub(super) fn smoothed_at_start(
+    samples: &[Option<Point3<f64>>],
+    window: usize,
+) -> Option<Point3<f64>> {
+    let ks: Vec<usize> = (0..window.min(samples.len()))
+        .filter(|&k| samples[k].is_some())
+        .collect();
+    match endpoint_weights(&ks) {
+        Some(w) => {
+            let v = ks
+                .iter()
+                .zip(&w)
+                .filter_map(|(&k, wk)| samples[k].map(|p| p.coords * *wk))
+                .sum::<Vector3<f64>>();
+            Some(Point3::from(v))
+        }
+        None => samples.first().copied().flatten(),
+    }
+}
+
+/// The variance of [`smoothed_at_start`] over a full window, as a fraction of
+/// one sample's: Σ wᵢ².
+pub(super) fn window_variance_factor(window: usize) -> f64 {
+    let ks: Vec<usize> = (0..window).collect();
+    endpoint_weights(&ks).map_or(1.0, |w| w.iter().map(|x| x * x).sum())
+}
+
+/// A segment whose markers move relative to each other by this much more
+/// than the trial's typical noise (the ratio of σ's) is warned about.
+pub const DEFORMATION_RATIO_WARN: f64 = 1.3;
+
+/// A segment whose markers keep to their template within this σ (mm) is not
+/// warned about, whatever the ratio (noise-free data have ratios of round-off).
+pub const DEFORMATION_MIN_MM: f64 = 0.05;
+
+/// Warnings for segments whose markers do not move as one rigid body: σ about
+/// their template well above the median over the segments (see
+/// [`DEFORMATION_RATIO_WARN`]). Skin artefact that moves with the motion biases
+/// every joint fitted in such a segment's frame, and neither resampling nor
+/// noise injection can see it, so the confidence regions do not include it.
+pub(super) fn deformation_warnings(frames: &BTreeMap<SegmentId, SegmentFrames>) -> Vec<String> {
+    let sds: Vec<(SegmentId, f64)> = frames
+        .iter()
+        .map(|(s, sf)| (*s, segment_noise_sd(sf)))
+        .filter(|(_, sd)| sd.is_finite())
+        .collect();
+    let mut sorted: Vec<f64> = sds.iter().map(|(_, sd)| *sd).collect();
+    sorted.sort_by(f64::total_cmp);
+    let Some(&median) = sorted.get(sorted.len() / 2) else {
+        return Vec::new();
+    };
+    if median <= 0.0 {
+        return Vec::new();
+    }
+    sds.iter()
+        .filter(|(_, sd)| *sd > DEFORMATION_RATIO_WARN * median && *sd > DEFORMATION_MIN_MM)
+        .map(|(seg, sd)| {
+            let joints: Vec<String> = JointId::all()
+                .into_iter()
+                .filter(|j| j.parent() == *seg)
+                .map(joint_name)
+                .collect();
+            format!(
+                "segment {seg}: its markers move relative to one another by σ {sd:.2} mm, {:.1} times the \
+                 {median:.2} mm of the trial's other segments (skin artefact, or a loose marker). The joints \
+                 fitted in its frame ({}) may carry a bias of that order, which their confidence regions do \
+                 not include",
+                sd / median,
+                joints.join(", ")
+            )
+        })
+        .collect()
+}
+
+/// σ per coordinate of a segment's markers about its template: the template
+/// fit's RMS distance r over m markers leaves 3m − 6 degrees of freedom, so
+/// σ² = r² · m / (3m − 6).
+pub(super) fn segment_noise_sd(sf: &SegmentFrames) -> f64 {
+    let m = sf.reference.len() as f64;
+    sf.rms_mm * (m / (3.0 * m - 6.0)).sqrt()
+}
