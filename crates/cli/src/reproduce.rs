@@ -215,9 +215,24 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             }
             None => None,
         };
+        // Table 2 again on the motion as a person makes it, with the
+        // calibration's defaults: what our tests hold the calibration to.
+        let t2_coupled = match &t2 {
+            Some((r, _)) => {
+                let settings = Table2Settings {
+                    coupled: true,
+                    ..r.settings.clone()
+                };
+                let (rc, _) = run_table2(&pool, &settings, threads, "table2 coupled")?;
+                write_table2(&args.out, "table2_coupled", &rc)?;
+                Some(rc)
+            }
+            None => None,
+        };
         let t2ctx = t2.as_ref().map(|(r, t)| Table2Report {
             main: r,
             no_artifact: t2_noart.as_ref(),
+            coupled: t2_coupled.as_ref(),
             elapsed: *t,
         });
         // The real trial, for `all` only: the report of a single experiment stays about it.
@@ -2130,6 +2145,8 @@ struct Table2Report<'a> {
     main: &'a Table2Result,
     /// The same trials without the dorsum artefact.
     no_artifact: Option<&'a Table2Result>,
+    /// Trials of the coupled motion, calibrated with the defaults.
+    coupled: Option<&'a Table2Result>,
     elapsed: Duration,
 }
 
@@ -2523,6 +2540,38 @@ fn table2_section(t: &Table2Report, out_dir: &Path) -> String {
     let _ = writeln!(s, "### Claims\n");
     let _ = writeln!(s, "{}", claims_table(&table2_claims(r, t.no_artifact)));
     let _ = writeln!(s, "{}\n", table2_reading(t));
+    if let Some(c) = t.coupled {
+        let _ = writeln!(s, "### The same on motion as a person makes it\n");
+        let _ = writeln!(
+            s,
+            "The paper's motion moves one degree of freedom at a time and rests for most of the \
+             trial. Here every joint of the same hand moves through the whole trial in overlapping \
+             motions, the wrist's deviation coupled to its flexion (`HandMotion::coupled`, seeded \
+             per trial), with the same noise and artefact, and each trial is calibrated with the \
+             calibration's defaults (two-axis fits of the 2-DoF joints from the segments' rotations, \
+             SCoRE centres, hinge directions from rotations, the planar-digit prior for one-marker \
+             hinges; DESIGN.md); the method then only matters where a marker fit remains. {}. \
+             Errors as above, in the lab at the reference frame (the tests in \
+             `crates/handkin/tests/coupled.rs` score the same calibration placed on the true \
+             frame-0 markers, and hold it to per-class limits). File: `{out}/table2_coupled.csv`.\n",
+            table2_settings_line(&c.settings),
+            out = out_dir.display()
+        );
+        let _ = writeln!(s, "{}", table2_markdown(c));
+        if c.failures() > 0 {
+            for m in c.methods.iter().filter(|m| m.failures > 0) {
+                let _ = writeln!(
+                    s,
+                    "- {}: {} of {} calibrations failed (first: {})",
+                    m.method,
+                    m.failures,
+                    m.failures + m.successes,
+                    m.first_failure.clone().unwrap_or_default()
+                );
+            }
+            let _ = writeln!(s);
+        }
+    }
     s
 }
 

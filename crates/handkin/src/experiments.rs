@@ -850,6 +850,7 @@ pub mod table2 {
     //! parallel work, gathered in a fixed order: the results do not depend on the
     //! number of threads.
 
+    use crate::virtual_hand::HandMotion;
     use std::fmt::Write as _;
 
     use rayon::prelude::*;
@@ -886,6 +887,12 @@ pub mod table2 {
         pub artifact_mm: f64,
         /// The calibration methods compared, in this order.
         pub methods: Vec<CalMethod>,
+        /// `false`: the paper's phased motion ([`HandMotion::standard`]) and
+        /// the paper's estimators (sphere and axis fits of the markers), as
+        /// the paper's Table 2. `true`: the motion as a person makes it
+        /// ([`HandMotion::coupled`], seeded by the trial's seed) and the
+        /// calibration's defaults.
+        pub coupled: bool,
     }
 
     impl Default for Table2Settings {
@@ -899,6 +906,7 @@ pub mod table2 {
                 noise_model: NoiseModel::Half,
                 artifact_mm: 1.0,
                 methods: CalMethod::ALL.to_vec(),
+                coupled: false,
             }
         }
     }
@@ -913,6 +921,16 @@ pub mod table2 {
                 noise_model: self.noise_model,
                 artifact_mm: self.artifact_mm,
                 seed: table2_seed(self.seed, self.noise_mm, self.artifact_mm, trial),
+                motion: if self.coupled {
+                    HandMotion::coupled(table2_seed(
+                        self.seed,
+                        self.noise_mm,
+                        self.artifact_mm,
+                        trial,
+                    ))
+                } else {
+                    HandMotion::standard()
+                },
                 ..SimOptions::default()
             }
         }
@@ -1098,14 +1116,21 @@ pub mod table2 {
             .map(|&(t, k)| {
                 let method = settings.methods[k];
                 let out = sims[t].as_ref().map_err(Clone::clone).and_then(|sim| {
-                    let opts = CalibrationOptions {
+                    let defaults = CalibrationOptions {
                         method,
                         seed: es_seed(settings.sim_options(t).seed),
-                        // The paper's estimators throughout, so that the
-                        // methods are compared as the paper compares them.
-                        ball_centers: crate::calibrate::BallCenters::Markers,
-                        hinge_axes: crate::calibrate::HingeAxes::Markers,
                         ..CalibrationOptions::default()
+                    };
+                    // The paper's estimators on the paper's motion, so that the
+                    // methods are compared as the paper compares them.
+                    let opts = if settings.coupled {
+                        defaults
+                    } else {
+                        CalibrationOptions {
+                            ball_centers: crate::calibrate::BallCenters::Markers,
+                            hinge_axes: crate::calibrate::HingeAxes::Markers,
+                            ..defaults
+                        }
                     };
                     let model = calibrate(&sim.markers, &protocol, &opts)
                         .map_err(|e| format!("trial {t}: {e}"))?;

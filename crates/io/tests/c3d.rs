@@ -730,7 +730,20 @@ fn differential_against_c3dio() {
         rejected.len(),
         rejected.join("\n  ")
     );
-    assert!(compared >= 20, "compared only {compared} files");
+    // testdata/ alone gives 15 files c3dio reads; the shared data folder, when
+    // it is next to the repository, at least 5 more.
+    let needed = if shared_present() { 20 } else { 15 };
+    assert!(
+        compared >= needed,
+        "compared only {compared} files (at least {needed} expected)"
+    );
+}
+
+/// Whether the shared data folder is next to the repository (no message).
+fn shared_present() -> bool {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data")
+        .exists()
 }
 
 // ------------------------------------------------------------ synthetic files
