@@ -84,6 +84,9 @@ fn whole_hand(a: &DemoArgs) -> anyhow::Result<()> {
         artifact_mm: a.noise,
         noise_model: a.noise_model,
         seed: a.seed,
+        // Motion as a person makes it: every joint moving through the whole
+        // trial, the wrist's deviation with its flexion.
+        motion: handkin::virtual_hand::HandMotion::coupled(a.seed),
         ..SimOptions::default()
     };
     let sim = simulate(&VirtualHand::adult_male_right(), &sim_opts, &protocol)?;
@@ -112,7 +115,7 @@ fn whole_hand(a: &DemoArgs) -> anyhow::Result<()> {
     let mut report = String::new();
     let _ = writeln!(
         report,
-        "handkin demo: the virtual hand (adult male, right), {} frames at {} Hz, 42 markers,",
+        "handkin demo: the virtual hand (adult male, right, coupled motion), {} frames at {} Hz, 42 markers,",
         sim.markers.n_frames(),
         sim.markers.rate_hz
     );

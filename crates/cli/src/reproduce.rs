@@ -2592,13 +2592,15 @@ fn table2_reading(t: &Table2Report) -> String {
     let pips: Vec<JointId> = Finger::ALL.map(JointId::Pip).to_vec();
     let _ = write!(
         s,
-        "(1) The distal phalanges carry a single marker in this protocol, so the DIP and \
-         thumb IP axes are fitted from one marker's arc. With 1 mm of noise that arc's plane \
-         is poorly fixed: the closed form's plane normal (the least-spread direction of one \
-         marker's positions) can be ambiguous, and ESM's Eq. 6 reduces for a single marker to \
-         the same eigenvector, so ESM cannot do better than CFS there. Flexion-axis errors at \
-         those joints (deg): esm {}; cfs {}; geometric {}; against the PIP axes (three \
-         markers): esm {}. ",
+        "(1) This table runs the paper's estimators (`--ball-centers markers --hinge-axes \
+         markers`): every centre a sphere fit and every hinge axis with three markers a free fit \
+         of them, with each method. The distal phalanges carry a single marker, whose arc barely \
+         fixes a plane at 1 mm of noise (the closed form's least-spread direction can be the \
+         wrong one, and ESM's Eq. 6 reduces for a single marker to the same eigenvector), so the \
+         DIP and thumb IP axes are held parallel to the proximal hinge (the planar digit of the \
+         paper's Fig. 6) and only their points are fitted, unless the arc fixes its plane. \
+         Flexion-axis errors at those joints (deg): esm {}; cfs {}; geometric {}; against the \
+         PIP axes (three markers): esm {}. ",
         fmt_joints(esm, &singles, false),
         fmt_joints(cfs, &singles, false),
         fmt_joints(geo, &singles, false),
@@ -2612,11 +2614,11 @@ fn table2_reading(t: &Table2Report) -> String {
         .sum();
     let _ = write!(
         s,
-        "The thumb's TM and MCP flexion axes take the IP axis's direction (the calibration's \
-         design: the MCP's own range is small), so a poorly fixed IP axis spoils all three \
-         thumb axes alike (esm {}; geometric {}), and the thumb's MCP and IP centres, feet of \
-         perpendiculars onto those axes, with them; for the same reason the thumb passes the \
-         propagation check T2b on its axis only trivially. ",
+        "The thumb's MCP moves 40° in 0.8 s of the paper's 15 s, so its free fit is poorly \
+         fixed, and the thumb's IP axis (held parallel to it) and both thumb centres (feet of \
+         perpendiculars onto those axes) inherit its error: esm {}; geometric {}. The \
+         calibration's default takes that direction from the two segments' relative rotations \
+         instead (DESIGN.md); the coupled-motion table below uses it. ",
         fmt_joints(esm, &[JointId::ThumbTm, JointId::ThumbMcp], false),
         fmt_joints(geo, &[JointId::ThumbTm, JointId::ThumbMcp], false)
     );
@@ -2624,14 +2626,9 @@ fn table2_reading(t: &Table2Report) -> String {
         s,
         "When the method refuses one joint's data the calibration redoes that joint with \
          the geometric fit and warns; that happened {fb} times over all methods, trials and \
-         joints (see the `fallbacks` column). When a DIP axis differs from its PIP axis by \
-         more than {}° (its single marker's arc did not fix its plane), the calibration \
-         refits it with its direction held parallel to the PIP axis (the planar finger of the \
-         paper's Fig. 6), and the thumb's IP likewise against the thumb MCP's rotation axis; \
-         the errors above are after that refit, which the calibration reports in its \
-         warnings. The paper reports about 1° \
-         at these joints, with markers whose layout it does not give; we did not tune the \
-         simulation to match. ",
+         joints (see the `fallbacks` column). A one-marker hinge fitted freely is kept only \
+         within {}° of the proximal hinge. The paper reports about 1° at these joints, with \
+         markers whose layout it does not give; we did not tune the simulation to match. ",
         handkin::calibrate::AXES_AGREE_DEG
     );
     let _ = write!(
@@ -2705,9 +2702,10 @@ fn table2_summary(t: &Table2Report) -> String {
     format!(
         "- **Whole hand (Table 2).** At the wrist and the fingers' MCP and PIP joints (distal segments \
          with three or more markers) ESM's centre errors are at most {} mm and its axis errors at most \
-         {}°, against the paper's 0.07–0.90 mm and 0.28–1.12°. The joints whose axis rests on \
-         a single distal marker (DIP, thumb IP, and through it the thumb's TM and MCP axes) are \
-         far off: ESM axis errors up to {}° (CFS {}°). ESM better than CFS at every joint (T2a): \
+         {}°, against the paper's 0.07–0.90 mm and 0.28–1.12° (the paper's estimators, on \
+         the paper's phased motion). The thumb, whose MCP axis comes from a short arc and \
+         carries the IP axis with it, and the one-marker DIPs, give the largest axis errors: \
+         ESM up to {}° (CFS {}°). ESM better than CFS at every joint (T2a): \
          {}; no error propagation from proximal to distal (T2b): {}; the dorsum artefact \
          lowers the wrist's accuracy (T2c): {}; cell by cell (T2d): {}. {} calibrations \
          failed.",

@@ -931,7 +931,6 @@ pub mod table2 {
                 } else {
                     HandMotion::standard()
                 },
-                ..SimOptions::default()
             }
         }
 
