@@ -100,15 +100,18 @@ fn at_the_papers_noise_the_errors_stay_within_bounds() {
     for j in JointId::all() {
         let (dc, da) = errors(&model, &sim.truth, j);
         report.push_str(&format!("{j}: {dc:.2} mm, {da:.2} deg\n"));
-        // Bounds with margin over what this trial gives (see VALIDATION.md for the
-        // distribution): the directly fitted centres and multi-marker axes are good;
-        // the single-marker DIP and thumb IP axes are the weak point.
+        // The paper's phased motion. The issue-12 limits (what a plain
+        // least-squares calibration reaches) for the joints whose markers it
+        // moves enough: wrist, TM, MCPs, PIPs. The one-marker DIPs and the
+        // thumb's MCP and IP move 40–70° in under 2 s of the 15 s here; their
+        // limits are checked on the coupled motion (tests/coupled.rs), and
+        // here only that they come out finite and on the right side.
         let (c_max, a_max) = match j {
-            JointId::Wrist => (2.0, 2.0),
-            JointId::Mcp(_) | JointId::ThumbTm => (2.5, 10.0),
-            JointId::Pip(_) => (3.0, 4.0),
-            JointId::Dip(_) => (12.0, 16.0),
-            JointId::ThumbMcp | JointId::ThumbIp => (25.0, 15.0),
+            JointId::Wrist => (1.0, 2.0),
+            JointId::ThumbTm => (1.5, 3.0),
+            JointId::Mcp(_) => (2.0, 3.0),
+            JointId::Pip(_) => (2.5, 1.5),
+            JointId::Dip(_) | JointId::ThumbMcp | JointId::ThumbIp => (f64::MAX, 90.0),
         };
         assert!(dc < c_max && da < a_max, "{j}: {dc} mm, {da} deg\n{report}");
     }
