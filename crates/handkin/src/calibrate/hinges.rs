@@ -170,7 +170,7 @@ impl Calib<'_> {
         t: &Trajectories,
         what: &str,
     ) -> Result<(Out, Vec<String>), Error> {
-        self.axis_with(joint, t, what, self.opts.method.axis())
+        self.axis_with(joint, t, what, self.opts.method.axis(), true)
     }
 
     fn axis_with(
@@ -179,6 +179,7 @@ impl Calib<'_> {
         t: &Trajectories,
         what: &str,
         method: AxisMethod,
+        with_extras: bool,
     ) -> Result<(Out, Vec<String>), Error> {
         let mut warnings = Vec::new();
         let parent = joint.parent();
@@ -221,7 +222,8 @@ impl Calib<'_> {
         if let Ok(mut r) = self.record.lock() {
             r.insert(key, (fit.point, fit.direction));
         }
-        let extras = (!self.replicate).then(|| self.axis_extras(joint, t, &fit, what));
+        let extras =
+            (with_extras && !self.replicate).then(|| self.axis_extras(joint, t, &fit, what));
         Ok((Out::Axis(fit, extras), warnings))
     }
 
@@ -260,7 +262,7 @@ impl Calib<'_> {
         // plane, for which the geometric fit is the least-squares answer; the
         // closed form and ESM are axis fits (direction and point) and gain
         // nothing here (ESM's point came out 2x worse on one-marker arcs).
-        let (out, w) = self.axis_with(joint, &flat, what, AxisMethod::Geometric)?;
+        let (out, w) = self.axis_with(joint, &flat, what, AxisMethod::Geometric, false)?;
         let mut fit = out.axis(&mut Vec::new());
         fit.direction = if fit.direction.dot(d) < 0.0 { -*d } else { *d };
         // The residuals, and the noise the gate reads from them, of the markers
