@@ -94,8 +94,10 @@ pub struct TwoAxisFit {
     /// motion and only noise is left; well below it when a smooth motion that
     /// two fixed axes cannot make is left in the residual.
     pub noise_deg: f64,
-    /// The same RMS for the other assignment (the axes' roles swapped), degrees.
-    pub other_rms_deg: f64,
+    /// The same RMS for the other assignment (the axes' roles swapped),
+    /// degrees; `None` when both starts reached the same two axes (the data
+    /// left no second solution to compare).
+    pub other_rms_deg: Option<f64>,
     /// Range of rotation about the parent's axis, 1st to 99th percentile, degrees.
     pub parent_range_deg: f64,
     /// Range of rotation about the child's axis, 1st to 99th percentile, degrees.
@@ -447,7 +449,11 @@ pub fn fit_two_axis(
         .to_degrees();
     let diffs: f64 = res.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum();
     let noise_deg = (diffs / (2.0 * (n - 1.0).max(1.0))).sqrt().to_degrees();
-    let other_rms_deg = (other.cost / n).sqrt().to_degrees() / s;
+    // The two starts reached different solutions only if their axes differ.
+    let same =
+        |x: &Vector3<f64>, y: &Vector3<f64>| x.normalize().dot(&y.normalize()).abs() > 0.9999;
+    let distinct = !(same(&other.u, &u) && same(&other.v, &v));
+    let other_rms_deg = distinct.then(|| (other.cost / n).sqrt().to_degrees() / s);
     // Ranges: the child's axis seen from the parent turns about u, and the
     // parent's axis seen from the child turns about v.
     let w_ref = mean * v;
@@ -576,7 +582,7 @@ mod tests {
         assert!(angle(&fit.child_axis, &v) < 1e-6, "{fit:?}");
         assert!(fit.rms_deg < 1e-6);
         assert!(
-            fit.other_rms_deg > 1.0,
+            fit.other_rms_deg.is_none_or(|r| r > 1.0),
             "the swapped roles must fit worse: {fit:?}"
         );
     }
