@@ -2525,17 +2525,7 @@ fn table2_section(t: &Table2Report, out_dir: &Path) -> String {
             r.settings.trials
         );
     } else {
-        for m in r.methods.iter().filter(|m| m.failures > 0) {
-            let _ = writeln!(
-                s,
-                "- {}: {} of {} calibrations failed (first: {})",
-                m.method,
-                m.failures,
-                m.failures + m.successes,
-                m.first_failure.clone().unwrap_or_default()
-            );
-        }
-        let _ = writeln!(s);
+        s.push_str(&table2_failure_lines(r));
     }
     let _ = writeln!(s, "### Claims\n");
     let _ = writeln!(s, "{}", claims_table(&table2_claims(r, t.no_artifact)));
@@ -2559,19 +2549,26 @@ fn table2_section(t: &Table2Report, out_dir: &Path) -> String {
         );
         let _ = writeln!(s, "{}", table2_markdown(c));
         if c.failures() > 0 {
-            for m in c.methods.iter().filter(|m| m.failures > 0) {
-                let _ = writeln!(
-                    s,
-                    "- {}: {} of {} calibrations failed (first: {})",
-                    m.method,
-                    m.failures,
-                    m.failures + m.successes,
-                    m.first_failure.clone().unwrap_or_default()
-                );
-            }
-            let _ = writeln!(s);
+            s.push_str(&table2_failure_lines(c));
         }
     }
+    s
+}
+
+/// One line per method with failed calibrations, and a blank line.
+fn table2_failure_lines(r: &Table2Result) -> String {
+    let mut s = String::new();
+    for m in r.methods.iter().filter(|m| m.failures > 0) {
+        let _ = writeln!(
+            s,
+            "- {}: {} of {} calibrations failed (first: {})",
+            m.method,
+            m.failures,
+            m.failures + m.successes,
+            m.first_failure.clone().unwrap_or_default()
+        );
+    }
+    let _ = writeln!(s);
     s
 }
 

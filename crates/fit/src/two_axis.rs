@@ -322,6 +322,42 @@ pub fn mean_rotation(rs: &[Matrix3<f64>]) -> Matrix3<f64> {
     }
 }
 
+/// The defined rotations as matrices, refused (with `what` in the message)
+/// when fewer than [`MIN_ROTATIONS`] or when one is not finite.
+fn defined_rotations(
+    parent_from_child: &[Option<UnitQuaternion<f64>>],
+    what: &str,
+) -> Result<Vec<Matrix3<f64>>, FitError> {
+    let rs: Vec<Matrix3<f64>> = parent_from_child
+        .iter()
+        .flatten()
+        .map(|q| q.to_rotation_matrix().into_inner())
+        .collect();
+    if rs.len() < MIN_ROTATIONS {
+        return Err(FitError::new(
+            FitErrorKind::TooFewFrames,
+            format!(
+                "{what}: {} frames with both segments defined, fewer than {MIN_ROTATIONS}",
+                rs.len()
+            ),
+        ));
+    }
+    if rs.iter().any(|r| r.iter().any(|x| !x.is_finite())) {
+        return Err(FitError::new(
+            FitErrorKind::NonFinite,
+            format!("{what}: a relative rotation is not finite"),
+        ));
+    }
+    Ok(rs)
+}
+
+/// The rotation vectors of `rs` about their [`mean_rotation`], `mean`, in the parent's frame.
+fn about_mean(rs: &[Matrix3<f64>], mean: &Matrix3<f64>) -> Vec<Vector3<f64>> {
+    rs.iter()
+        .map(|r| nalgebra::Rotation3::from_matrix_unchecked(r * mean.transpose()).scaled_axis())
+        .collect()
+}
+
 /// Fits the two axes of a 2-DoF joint to the parent-from-child rotations of
 /// its segments (`None` where either segment is undefined). See the module docs.
 ///
@@ -335,26 +371,7 @@ pub fn fit_two_axis(
     parent_from_child: &[Option<UnitQuaternion<f64>>],
     opts: &TwoAxisOptions,
 ) -> Result<TwoAxisFit, FitError> {
-    let rs: Vec<Matrix3<f64>> = parent_from_child
-        .iter()
-        .flatten()
-        .map(|q| q.to_rotation_matrix().into_inner())
-        .collect();
-    if rs.len() < MIN_ROTATIONS {
-        return Err(FitError::new(
-            FitErrorKind::TooFewFrames,
-            format!(
-                "two-axis fit: {} frames with both segments defined, fewer than {MIN_ROTATIONS}",
-                rs.len()
-            ),
-        ));
-    }
-    if rs.iter().any(|r| r.iter().any(|x| !x.is_finite())) {
-        return Err(FitError::new(
-            FitErrorKind::NonFinite,
-            "two-axis fit: a relative rotation is not finite",
-        ));
-    }
+    let rs = defined_rotations(parent_from_child, "two-axis fit")?;
     if let Some(b) = opts.beta
         && !(b.is_finite() && b > 0.05 && b < std::f64::consts::PI - 0.05)
     {
@@ -367,14 +384,7 @@ pub fn fit_two_axis(
         ));
     }
     let mean = mean_rotation(&rs);
-    // The rotations about the mean, as rotation vectors in the parent's frame.
-    let omegas: Vec<Vector3<f64>> = rs
-        .iter()
-        .map(|r| {
-            let d = nalgebra::Rotation3::from_matrix_unchecked(r * mean.transpose());
-            d.scaled_axis()
-        })
-        .collect();
+    let omegas = about_mean(&rs, &mean);
     let scatter = omegas
         .iter()
         .fold(Matrix3::zeros(), |m, w| m + w * w.transpose());
@@ -495,31 +505,9 @@ pub fn fit_hinge_direction(
     parent_from_child: &[Option<UnitQuaternion<f64>>],
     opts: &TwoAxisOptions,
 ) -> Result<Unit<Vector3<f64>>, FitError> {
-    let rs: Vec<Matrix3<f64>> = parent_from_child
-        .iter()
-        .flatten()
-        .map(|q| q.to_rotation_matrix().into_inner())
-        .collect();
-    if rs.len() < MIN_ROTATIONS {
-        return Err(FitError::new(
-            FitErrorKind::TooFewFrames,
-            format!(
-                "hinge from rotations: {} frames with both segments defined, fewer than {MIN_ROTATIONS}",
-                rs.len()
-            ),
-        ));
-    }
-    if rs.iter().any(|r| r.iter().any(|x| !x.is_finite())) {
-        return Err(FitError::new(
-            FitErrorKind::NonFinite,
-            "hinge from rotations: a relative rotation is not finite",
-        ));
-    }
+    let rs = defined_rotations(parent_from_child, "hinge from rotations")?;
     let mean = mean_rotation(&rs);
-    let omegas: Vec<Vector3<f64>> = rs
-        .iter()
-        .map(|r| nalgebra::Rotation3::from_matrix_unchecked(r * mean.transpose()).scaled_axis())
-        .collect();
+    let omegas = about_mean(&rs, &mean);
     let n = omegas.len() as f64;
     let centre = omegas.iter().sum::<Vector3<f64>>() / n;
     let mut scatter = omegas.iter().fold(Matrix3::zeros(), |m, w| {

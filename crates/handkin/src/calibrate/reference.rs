@@ -192,28 +192,40 @@ pub(super) fn rotation_ranges(
 /// (see `reference_window`).
 pub const REFERENCE_WINDOWS_S: [f64; 7] = [0.05, 0.07, 0.1, 0.14, 0.2, 0.28, 0.4];
 
-/// The residual sum of squares of the least-squares quadratic in time through
-/// `(k, y)`, and its degrees of freedom.
-fn quadratic_residual(ks: &[usize], ys: &[f64]) -> Option<(f64, usize)> {
+/// (1, k, k²): the quadratic-in-time basis at frame k.
+fn time_basis(k: usize) -> nalgebra::Vector3<f64> {
+    let x = k as f64;
+    nalgebra::Vector3::new(1.0, x, x * x)
+}
+
+/// The inverse of the quadratic's normal matrix Σ b(k) b(k)ᵀ over the frames
+/// `ks`; `None` with fewer than four frames or a singular matrix.
+fn quadratic_inverse(ks: &[usize]) -> Option<nalgebra::Matrix3<f64>> {
     if ks.len() < 4 {
         return None;
     }
-    let basis = |k: usize| {
-        let x = k as f64;
-        nalgebra::Vector3::new(1.0, x, x * x)
-    };
-    let m = ks.iter().fold(nalgebra::Matrix3::zeros(), |m, &k| {
-        m + basis(k) * basis(k).transpose()
-    });
+    ks.iter()
+        .fold(nalgebra::Matrix3::zeros(), |m, &k| {
+            m + time_basis(k) * time_basis(k).transpose()
+        })
+        .try_inverse()
+}
+
+/// The residual sum of squares of the least-squares quadratic in time through
+/// `(k, y)`, and its degrees of freedom.
+fn quadratic_residual(ks: &[usize], ys: &[f64]) -> Option<(f64, usize)> {
+    let inv = quadratic_inverse(ks)?;
     let rhs = ks
         .iter()
         .zip(ys)
-        .fold(nalgebra::Vector3::zeros(), |r, (&k, y)| r + basis(k) * *y);
-    let coef = m.try_inverse()? * rhs;
+        .fold(nalgebra::Vector3::zeros(), |r, (&k, y)| {
+            r + time_basis(k) * *y
+        });
+    let coef = inv * rhs;
     let ss = ks
         .iter()
         .zip(ys)
-        .map(|(&k, y)| (y - coef.dot(&basis(k))).powi(2))
+        .map(|(&k, y)| (y - coef.dot(&time_basis(k))).powi(2))
         .sum();
     Some((ss, ks.len() - 3))
 }
@@ -262,20 +274,10 @@ fn reference_window(markers: &[Vec<Option<Point3<f64>>>], sd: f64, rate_hz: f64)
 /// of the least-squares quadratic in time through the samples yᵢ (a linear
 /// smoother); `None` with fewer than four frames.
 fn endpoint_weights(ks: &[usize]) -> Option<Vec<f64>> {
-    if ks.len() < 4 {
-        return None;
-    }
-    let basis = |k: usize| {
-        let x = k as f64;
-        nalgebra::Vector3::new(1.0, x, x * x)
-    };
-    let m = ks.iter().fold(nalgebra::Matrix3::zeros(), |m, &k| {
-        m + basis(k) * basis(k).transpose()
-    });
-    let inv = m.try_inverse()?;
+    let inv = quadratic_inverse(ks)?;
     // value at 0 = e₀ᵀ M⁻¹ Σ b(k) y_k.
     let row = inv.row(0).into_owned();
-    Some(ks.iter().map(|&k| (row * basis(k))[0]).collect())
+    Some(ks.iter().map(|&k| (row * time_basis(k))[0]).collect())
 }
 
 /// A marker's position at frame 0 from its samples over the first `window`
