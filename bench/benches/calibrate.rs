@@ -6,7 +6,8 @@
 //! framework: the trial is simulated once; each method is warmed up, then
 //! timed over enough repetitions to fill about two seconds, and the median
 //! is printed with its ratio to the target (esm ≤ 100 ms, geometric
-//! ≤ 20 ms; cfs has no target). One thread: `calibrate` itself is serial.
+//! ≤ 20 ms; cfs and chain have none). One thread for the hierarchical
+//! methods, which are serial; the whole-chain fit uses every core.
 //! Method names after `--` (e.g. `-- esm`) time only those methods, which
 //! is handy under a profiler.
 
@@ -57,7 +58,7 @@ fn main() {
         .skip(1)
         .filter(|a| !a.starts_with("--"))
         .collect();
-    for method in CalMethod::ALL {
+    for method in CalMethod::EVERY {
         if !only.is_empty() && !only.iter().any(|o| o == method.name()) {
             continue;
         }
@@ -74,7 +75,7 @@ fn main() {
         let target = match method {
             CalMethod::Esm => Some(100.0),
             CalMethod::Geometric => Some(20.0),
-            CalMethod::Cfs => None,
+            CalMethod::Cfs | CalMethod::Chain => None,
         };
         println!(
             "{:<10} {ms:>10.2} {reps:>6} {:>10} {:>8}",

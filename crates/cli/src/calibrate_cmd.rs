@@ -72,7 +72,8 @@ pub struct ProtocolArgs {
     /// Print the default protocol (the paper's 42 markers), with comments.
     #[arg(long)]
     pub print_default: bool,
-    /// Check a protocol file and list its segments.
+    /// Check a protocol file and list its segments, skipped joints, declared
+    /// joint models, and what the hierarchical calibration cannot serve.
     #[arg(long)]
     pub check: Option<PathBuf>,
 }
@@ -300,8 +301,25 @@ pub fn protocol(a: &ProtocolArgs) -> anyhow::Result<()> {
             p.all_labels().len(),
             p.side
         );
-        for s in handkin::model::SegmentId::all() {
+        for s in p.segments() {
             println!("  {:<10} {}", s.id(), p.labels(s).join(", "));
+        }
+        for (j, reason) in p.skipped_joints() {
+            println!("  skipped    {j}: {reason}");
+        }
+        for j in p.joints() {
+            if let Some(m) = p.declared_model(j) {
+                println!("  model      {j}: {m}");
+            }
+        }
+        let faults = p.hierarchical_faults();
+        if !faults.is_empty() {
+            println!(
+                "the hierarchical calibration cannot serve it (the whole-chain method, --method chain, can):"
+            );
+            for f in faults {
+                println!("  {f}");
+            }
         }
         return Ok(());
     }

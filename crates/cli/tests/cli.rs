@@ -601,3 +601,47 @@ fn export_markers_adds_the_joint_centres_and_axes_to_the_trial() {
     ]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn protocol_check_accepts_a_sparse_set_and_lists_every_fault_of_a_bad_one() {
+    let sparse = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../protocols/sparse-2marker.toml")
+        .to_string_lossy()
+        .into_owned();
+    let o = handkin(&["protocol", "--check", &sparse]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.starts_with("protocol sparse-2marker (32 markers)"),
+        "{out}"
+    );
+    assert!(
+        out.contains("the hierarchical calibration cannot serve it"),
+        "{out}"
+    );
+    assert!(
+        out.contains("segment index_pp has 2 markers; its technical frame needs 3"),
+        "{out}"
+    );
+
+    let dir = temp_dir("protocol-check");
+    let bad = dir.join("bad.toml");
+    let text = std::fs::read_to_string(&sparse)
+        .unwrap()
+        .replace("index_mp = [\"D2_MP1\", \"D2_MP2\"]", "")
+        .replace("\"D5_DP\"", "\"D4_DP\"")
+        .replace("wrist = \"two-axis\"", "wrist = \"universal\"");
+    std::fs::write(&bad, text).unwrap();
+    let o = handkin(&["protocol", "--check", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    for want in [
+        "3 faults in the protocol:",
+        "\n  the index finger is listed in part:",
+        "\n  marker \"D4_DP\" is on both ring_dp and little_dp",
+        "\n  joint wrist: unknown model \"universal\"",
+    ] {
+        assert!(err.contains(want), "{want:?} in {err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -50,6 +50,7 @@
 
 pub mod axis;
 pub mod center;
+pub mod chain;
 mod data;
 pub mod diag;
 mod error;
@@ -61,6 +62,10 @@ pub mod two_axis;
 pub use axis::{AxisFit, AxisMethod, AxisOptions, fit_axis};
 pub use center::{
     CenterEstimate, CenterFit, CenterMethod, CenterOptions, estimate_center, fit_center,
+};
+pub use chain::{
+    ChainFit, ChainJoint, ChainModel, ChainOptions, ChainPose, ChainSegment, ChainStop,
+    JointAngles, JointKind, chain_markers, chain_segment_poses, fit_chain, fit_chain_pose,
 };
 pub use data::Trajectories;
 pub use diag::MarkerRadius;

@@ -1031,7 +1031,7 @@ pub mod table2 {
         let k = match method {
             CalMethod::Esm => 0,
             CalMethod::Cfs => 1,
-            CalMethod::Geometric => return None,
+            CalMethod::Geometric | CalMethod::Chain => return None,
         };
         Some(if center { c[k] } else { f[k] })
     }
@@ -1250,6 +1250,7 @@ pub mod table2 {
             CalMethod::Esm => "#1b9e77",
             CalMethod::Cfs => "#d95f02",
             CalMethod::Geometric => "#7570b3",
+            CalMethod::Chain => "#e7298a",
         }
     }
 

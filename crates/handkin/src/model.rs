@@ -298,6 +298,63 @@ pub struct ModelJson {
     /// Warnings of the calibration, each once.
     #[serde(default)]
     pub warnings: Vec<String>,
+    /// The whole kinematic chain (`method: chain` only), from which `angles`
+    /// measures by inverse kinematics.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub chain: Option<ChainJson>,
+}
+
+/// The whole-chain model: each segment's joint in its parent's coordinates.
+///
+/// A segment's coordinates are its parent's, moved to the joint's centre,
+/// when the joint's angles are zero (`segments.<id>.markers` are in them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChainJson {
+    /// The segments, root first, each after its parent.
+    pub segments: Vec<ChainSegmentJson>,
+    /// The RMS marker residual over every sample of the fit, mm.
+    pub rms_mm: f64,
+    /// Huber's threshold of the fit's robust loss, mm.
+    pub huber_mm: f64,
+    /// Samples whose residual ended beyond the threshold.
+    pub outliers: usize,
+    /// Accepted Levenberg–Marquardt iterations.
+    pub iterations: usize,
+    /// Why the fit stopped: `converged`, `no descent` or `iteration limit`.
+    pub stop: String,
+    /// Where the fit started: `hierarchical` or `functional`.
+    pub start: String,
+}
+
+/// One segment of [`ChainJson`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChainSegmentJson {
+    /// The segment's id.
+    pub segment: String,
+    /// The parent segment's id (`None` for the root).
+    pub parent: Option<String>,
+    /// The joint to the parent (`None` for the root).
+    pub joint: Option<String>,
+    /// `hinge`, `two-axis` or `ball`.
+    pub kind: Option<String>,
+    /// The joint's centre in the parent's coordinates, mm.
+    pub center: [f64; 3],
+    /// The joint's axes as a rotation of the parent's coordinates, a unit
+    /// quaternion `[w, x, y, z]`: its x axis is the first axis (fixed in the
+    /// parent), the second axis lies in its x–y plane at `beta_deg`.
+    pub axes: [f64; 4],
+    /// The angle between a two-axis joint's axes, degrees.
+    pub beta_deg: f64,
+    /// Whether that angle was fitted.
+    pub free_beta: bool,
+    /// The offset of the second axis along the common normal, mm.
+    pub offset_mm: f64,
+    /// Whether the axes may be offset.
+    pub offset: bool,
+    /// Which axis is fixed in the parent: `flexion` or `abduction`.
+    pub first_axis: String,
+    /// The segment's marker labels, in the chain's order.
+    pub markers: Vec<String>,
 }
 
 #[cfg(test)]

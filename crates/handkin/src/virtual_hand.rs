@@ -1636,8 +1636,10 @@ fn frame_json(origin: &Point3<f64>, r: &Matrix3<f64>) -> FrameJson {
 ///
 /// # Errors
 /// [`ErrorKind::Request`] for settings that give no frames or non-finite
-/// values, a protocol for the other hand, or a protocol segment with more
-/// markers than the hand's layout; [`ErrorKind::Fit`] if a segment's markers
+/// values, a protocol for the other hand, a protocol segment with more
+/// markers than the hand's layout, or a protocol the truth cannot be given
+/// for (a segment left out, or fewer markers than [`min_markers`] where the
+/// hand has that many), every such segment named; [`ErrorKind::Fit`] if a segment's markers
 /// cannot define a technical frame (never for the built-in hand).
 pub fn simulate(
     hand: &VirtualHand,
@@ -1680,19 +1682,44 @@ pub fn simulate(
     }
     let segments = SegmentId::all();
     let mut layout: Vec<Placed> = Vec::new();
+    let mut faults = Vec::new();
     for &seg in &segments {
         let labels = protocol.labels(seg);
         let rest = hand.markers.get(&seg).cloned().unwrap_or_default();
-        if labels.len() > rest.len() || labels.len() < min_markers(seg).min(rest.len()) {
-            return Err(request(format!(
-                "virtual hand: protocol {:?} puts {} markers on {seg}; the virtual hand has {} there",
-                protocol.name,
+        let need = min_markers(seg).min(rest.len());
+        if labels.len() > rest.len() {
+            faults.push(format!(
+                "puts {} markers on {seg}; the virtual hand has {} there",
                 labels.len(),
                 rest.len()
+            ));
+        } else if labels.is_empty() && need > 0 {
+            faults.push(format!("leaves out {seg}; the truth needs every segment"));
+        } else if labels.len() < need {
+            faults.push(format!(
+                "puts {} markers on {seg}; the truth's technical frame there needs {need}",
+                labels.len()
+            ));
+        } else {
+            let rest = rest[..labels.len()].to_vec();
+            layout.push(Placed { seg, labels, rest });
+        }
+    }
+    match faults.as_slice() {
+        [] => {}
+        [one] => {
+            return Err(request(format!(
+                "virtual hand: protocol {:?} {one}",
+                protocol.name
             )));
         }
-        let rest = rest[..labels.len()].to_vec();
-        layout.push(Placed { seg, labels, rest });
+        many => {
+            return Err(request(format!(
+                "virtual hand: protocol {:?}:\n  {}",
+                protocol.name,
+                many.join("\n  ")
+            )));
+        }
     }
     let seg_index = |s: SegmentId| segments.iter().position(|x| *x == s).unwrap_or(0);
 
@@ -2014,5 +2041,6 @@ fn truth(
         joints,
         bootstrap: None,
         warnings: Vec::new(),
+        chain: None,
     })
 }

@@ -72,7 +72,7 @@ pub(super) fn run_bootstrap(
     };
     let block = block_length(n, tau);
     let refit = match c.opts.method {
-        CalMethod::Esm | CalMethod::Geometric => CalMethod::Geometric,
+        CalMethod::Esm | CalMethod::Geometric | CalMethod::Chain => CalMethod::Geometric,
         CalMethod::Cfs => CalMethod::Cfs,
     };
     let rep_opts = CalibrationOptions {

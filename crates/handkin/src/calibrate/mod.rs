@@ -73,6 +73,7 @@
 mod bootstrap;
 mod centres;
 mod chain;
+mod chain_fit;
 mod hinges;
 mod reference;
 mod two_axis;
@@ -113,11 +114,20 @@ pub enum CalMethod {
     Cfs,
     /// Levenberg–Marquardt on the geometric costs.
     Geometric,
+    /// The whole hand as one kinematic chain, fitted to every marker of
+    /// every frame at once (`chain_fit.rs`); it serves marker sets with one
+    /// or two markers on a segment. Where every segment has a technical
+    /// frame it starts from the geometric hierarchical calibration.
+    Chain,
 }
 
 impl CalMethod {
-    /// Every method.
+    /// The paper's three estimators, which the hierarchical calibration runs
+    /// joint by joint (the experiments compare these).
     pub const ALL: [CalMethod; 3] = [Self::Esm, Self::Cfs, Self::Geometric];
+
+    /// Every method a user may ask for.
+    pub const EVERY: [CalMethod; 4] = [Self::Esm, Self::Cfs, Self::Geometric, Self::Chain];
 
     /// The lowercase name.
     pub fn name(self) -> &'static str {
@@ -125,6 +135,7 @@ impl CalMethod {
             Self::Esm => "esm",
             Self::Cfs => "cfs",
             Self::Geometric => "geometric",
+            Self::Chain => "chain",
         }
     }
 
@@ -133,7 +144,7 @@ impl CalMethod {
         match self {
             Self::Esm => CenterMethod::Esm,
             Self::Cfs => CenterMethod::Cfs,
-            Self::Geometric => CenterMethod::Geometric,
+            Self::Geometric | Self::Chain => CenterMethod::Geometric,
         }
     }
 
@@ -142,7 +153,7 @@ impl CalMethod {
         match self {
             Self::Esm => AxisMethod::Esm,
             Self::Cfs => AxisMethod::Cfs,
-            Self::Geometric => AxisMethod::Geometric,
+            Self::Geometric | Self::Chain => AxisMethod::Geometric,
         }
     }
 }
@@ -156,10 +167,10 @@ impl fmt::Display for CalMethod {
 impl FromStr for CalMethod {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL
+        Self::EVERY
             .into_iter()
             .find(|m| m.name().eq_ignore_ascii_case(s))
-            .ok_or_else(|| format!("unknown method {s:?} (expected esm, cfs or geometric)"))
+            .ok_or_else(|| format!("unknown method {s:?} (expected esm, cfs, geometric or chain)"))
     }
 }
 
@@ -490,6 +501,9 @@ impl Calib<'_> {
 /// Calibrates the hand model from one trial in which every DoF moves.
 ///
 /// # Errors
+/// - [`ErrorKind::Request`](crate::ErrorKind::Request) for a protocol this
+///   calibration cannot serve, naming every segment and joint at fault
+///   ([`Protocol::hierarchical_faults`]);
 /// - [`ErrorKind::UnknownMarker`](crate::ErrorKind::UnknownMarker) listing every protocol marker missing from
 ///   the file, with the closest labels present;
 /// - [`ErrorKind::Fit`](crate::ErrorKind::Fit) when a segment's frame cannot be built (collinear
@@ -513,6 +527,11 @@ pub fn calibrate_full(
     protocol: &Protocol,
     opts: &CalibrationOptions,
 ) -> Result<Calibration, Error> {
+    if opts.method == CalMethod::Chain {
+        return chain_fit::calibrate_chain(data, protocol, opts);
+    }
+    // A sparse or partial marker set is the whole-chain method's, not ours.
+    protocol.check_hierarchical(&data.source)?;
     let missing: Vec<String> = protocol
         .all_labels()
         .into_iter()
@@ -665,6 +684,7 @@ pub fn calibrate_full(
         joints,
         bootstrap,
         warnings,
+        chain: None,
     };
     Ok(Calibration {
         model,

@@ -503,6 +503,7 @@ fn colour(m: CalMethod) -> &'static str {
         CalMethod::Esm => "#1b9e77",
         CalMethod::Cfs => "#d95f02",
         CalMethod::Geometric => "#7570b3",
+        CalMethod::Chain => "#e7298a",
     }
 }
 

@@ -1,0 +1,631 @@
+//! The whole hand as one kinematic chain (`--method chain`).
+//!
+//! Takes the trial and the protocol; gives the model file, with the chain's
+//! geometry in `chain` beside the keys every method writes. The hand's
+//! segments form a tree rooted at the forearm (or at the dorsum when the
+//! protocol leaves the forearm out); each joint is a hinge, a two-axis
+//! (universal) joint or a ball, and the whole tree is fitted to every marker
+//! of every frame at once by [`handkin_fit::fit_chain`]: sparse
+//! Levenberg–Marquardt with each frame's block eliminated, under Huber's
+//! loss. A segment needs no technical frame, so one marker on a hinge
+//! segment is enough.
+//!
+//! - **Start.** Where every segment has a technical frame, the geometric
+//!   hierarchical calibration; each frame's state then comes from inverse
+//!   kinematics, warm-started from the frame before.
+//! - **Coordinates.** A segment's coordinates are its parent's, moved to the
+//!   joint's centre, when its angles are zero; the start puts the zero at
+//!   the reference frame, so every segment's coordinates are the root's
+//!   turned nowhere at frame 0. `segments.<id>.markers` are in them, and
+//!   `center_in_parent` and `axes_in_parent` too.
+//! - **Gauge.** A hinge's centre is the foot of the perpendicular from the
+//!   parent's origin (the parent joint's centre) to its axis, the paper's
+//!   Fig. 6 construction.
+//! - **Robust loss.** Huber's threshold is 2.5 times the median marker
+//!   residual at the start (at least [`HUBER_MIN_MM`]): for Gaussian noise
+//!   that is about 3.9 σ per coordinate, so clean samples keep the full
+//!   quadratic pull and a ghost sample only a linear one.
+
+use std::collections::BTreeMap;
+
+use handkin_fit::{
+    ChainJoint, ChainModel, ChainOptions, ChainPose, ChainSegment, ChainStop, JointAngles,
+    JointKind, chain_markers, chain_segment_poses, fit_chain, fit_chain_pose, fit_rigid,
+};
+use handkin_io::MarkerData;
+use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
+use serde_json::json;
+
+use crate::error::{Error, ErrorKind};
+use crate::model::{
+    AxesJson, ChainJson, ChainSegmentJson, FrameJson, JointId, JointJson, ModelJson, SegmentId,
+    SegmentJson,
+};
+use crate::protocol::{JointModel, Protocol};
+
+use super::{CalMethod, Calibration, CalibrationOptions, ResidualSeries, calibrate_full};
+
+/// The smallest Huber threshold, mm: below it a noise-free trial's
+/// rounding would count as outliers.
+pub const HUBER_MIN_MM: f64 = 0.05;
+
+/// One segment of the chain, with what the model file needs to name it.
+struct Node {
+    seg: SegmentId,
+    joint: Option<JointId>,
+    parent: Option<usize>,
+    labels: Vec<String>,
+    /// Whether the joint's first axis (fixed in the parent) is its flexion axis.
+    first_is_flexion: bool,
+}
+
+fn request(msg: String) -> Error {
+    Error::new(ErrorKind::Request, msg)
+}
+
+/// The protocol's segments as a tree, root first.
+fn nodes(protocol: &Protocol, source: &str) -> Result<Vec<Node>, Error> {
+    let present = |s: SegmentId| !protocol.labels(s).is_empty();
+    let forearm = protocol.labels(SegmentId::Forearm).len();
+    if forearm > 0 && forearm < 3 {
+        return Err(request(format!(
+            "{source}: the forearm carries {forearm} marker(s); as the chain's root it needs 3 \
+             (or leave it out of the protocol, and the dorsum becomes the root)"
+        )));
+    }
+    if protocol.labels(SegmentId::Dorsum).len() < 3 && forearm == 0 {
+        return Err(request(format!(
+            "{source}: the dorsum is the chain's root and needs 3 markers, has {}",
+            protocol.labels(SegmentId::Dorsum).len()
+        )));
+    }
+    let mut out: Vec<Node> = Vec::new();
+    for seg in SegmentId::all() {
+        if !present(seg) {
+            continue;
+        }
+        let joint = JointId::all().into_iter().find(|j| j.child() == seg);
+        let parent = joint.and_then(|j| out.iter().position(|n| n.seg == j.parent()));
+        let (joint, parent) = match (joint, parent) {
+            (Some(j), Some(p)) => (Some(j), Some(p)),
+            _ if out.is_empty() => (None, None),
+            (Some(j), None) => {
+                return Err(request(format!(
+                    "{source}: segment {seg} has markers but its parent {} does not",
+                    j.parent()
+                )));
+            }
+            (None, _) => (None, None),
+        };
+        out.push(Node {
+            seg,
+            joint,
+            parent,
+            labels: protocol.labels(seg),
+            first_is_flexion: true,
+        });
+    }
+    Ok(out)
+}
+
+/// The kind of each joint: the protocol's model (the paper's by default:
+/// two axes for the 2-DoF joints, else a hinge). A hinge whose child carries
+/// one marker and whose parent's joint is a hinge (a DIP, the thumb's IP)
+/// takes its parent's axis, the planar-digit prior of the hierarchical
+/// calibration: one marker's arc fixes its plane poorly.
+fn kind(joint: JointId, protocol: &Protocol, opts: &CalibrationOptions) -> JointKind {
+    match protocol.joint_model(joint) {
+        JointModel::TwoAxis { free_beta, offset } => JointKind::TwoAxis {
+            free_beta: free_beta || (joint == JointId::ThumbTm && opts.free_tm_angle),
+            offset,
+        },
+        JointModel::Ball => JointKind::Ball,
+        JointModel::Hinge => {
+            let parent_joint = JointId::all()
+                .into_iter()
+                .find(|j| j.child() == joint.parent());
+            let parent_is_hinge = parent_joint.is_some_and(|pj| {
+                protocol.has(pj.parent()) && protocol.joint_model(pj) == JointModel::Hinge
+            });
+            if protocol.labels(joint.child()).len() == 1 && parent_is_hinge {
+                JointKind::ParallelHinge
+            } else {
+                JointKind::Hinge
+            }
+        }
+    }
+}
+
+fn p3(v: &[f64; 3]) -> Point3<f64> {
+    Point3::new(v[0], v[1], v[2])
+}
+
+fn v3(v: &[f64; 3]) -> Vector3<f64> {
+    Vector3::new(v[0], v[1], v[2])
+}
+
+fn xyz(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn frame_iso(f: &FrameJson) -> Isometry3<f64> {
+    crate::angles::frame_isometry(f)
+}
+
+fn frame_json(pose: &Isometry3<f64>) -> FrameJson {
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    FrameJson {
+        origin: xyz(&pose.translation.vector),
+        x: xyz(&m.column(0).into_owned()),
+        y: xyz(&m.column(1).into_owned()),
+        z: xyz(&m.column(2).into_owned()),
+    }
+}
+
+/// The chain at the hierarchical calibration's solution: every joint's
+/// centre and axes and every marker at the reference frame, in chain
+/// coordinates (the root's, moved to each joint's centre).
+fn hierarchical_start(
+    data: &MarkerData,
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+    nodes: &mut [Node],
+) -> Result<(ChainModel, ChainPose, Vec<String>), Error> {
+    let start_opts = CalibrationOptions {
+        method: CalMethod::Geometric,
+        bootstrap: 0,
+        ..*opts
+    };
+    let hm = calibrate_full(data, protocol, &start_opts)?.model;
+    let root = &nodes[0];
+    let root_frame = hm
+        .segments
+        .get(&root.seg.id())
+        .and_then(|s| s.lab_from_segment.as_ref())
+        .map(frame_iso)
+        .ok_or_else(|| {
+            request(format!(
+                "{}: the start has no frame for {}",
+                data.source, root.seg
+            ))
+        })?;
+    let r0 = root_frame.rotation;
+    let into = |v: &Vector3<f64>| r0.inverse() * v;
+    // Each segment's lab markers at the reference frame, from the start's templates.
+    let lab_markers = |seg: SegmentId, labels: &[String]| -> Vec<Point3<f64>> {
+        let Some(s) = hm.segments.get(&seg.id()) else {
+            return Vec::new();
+        };
+        let place = s.lab_from_segment.as_ref().map(frame_iso).or_else(|| {
+            let j = JointId::all().into_iter().find(|j| j.child() == seg)?;
+            hm.segments
+                .get(&j.parent().id())?
+                .lab_from_segment
+                .as_ref()
+                .map(frame_iso)
+        });
+        labels
+            .iter()
+            .map(|l| {
+                let p = s.markers.get(l).map(p3).unwrap_or_else(Point3::origin);
+                place.map_or(p, |f| f * p)
+            })
+            .collect()
+    };
+    let mut origins: Vec<Vector3<f64>> = vec![root_frame.translation.vector; nodes.len()];
+    let mut segments = Vec::with_capacity(nodes.len());
+    for i in 0..nodes.len() {
+        let node = &nodes[i];
+        let Some(joint) = node.joint else {
+            segments.push(ChainSegment {
+                parent: None,
+                joint: None,
+                markers: lab_markers(node.seg, &node.labels)
+                    .iter()
+                    .map(|p| root_frame.inverse_transform_point(p))
+                    .collect(),
+            });
+            continue;
+        };
+        let parent = node.parent.unwrap_or(0);
+        let jj = hm
+            .joints
+            .get(&joint.id())
+            .ok_or_else(|| request(format!("{}: the start has no joint {joint}", data.source)))?;
+        let center = v3(&jj.center);
+        origins[i] = center;
+        let flexion = Unit::new_normalize(into(&v3(&jj.axes.flexion)));
+        let k = kind(joint, protocol, opts);
+        let cj = match k {
+            JointKind::Hinge => {
+                ChainJoint::hinge(Point3::from(into(&(center - origins[parent]))), flexion)
+            }
+            JointKind::TwoAxis { free_beta, offset } => {
+                let abduction =
+                    Unit::new_normalize(into(&v3(&jj.axes.abduction.ok_or_else(|| {
+                        request(format!(
+                            "{}: the start's {joint} has no abduction axis",
+                            data.source
+                        ))
+                    })?)));
+                let fixed = jj
+                    .quality
+                    .as_ref()
+                    .and_then(|q| q.as_array())
+                    .and_then(|a| a.iter().find_map(|q| q.get("fixed_in_parent")?.as_str()))
+                    .unwrap_or("flexion");
+                let first_is_flexion = fixed != "abduction";
+                nodes[i].first_is_flexion = first_is_flexion;
+                let (u, v) = if first_is_flexion {
+                    (flexion, abduction)
+                } else {
+                    (abduction, flexion)
+                };
+                ChainJoint::two_axis(
+                    Point3::from(into(&(center - origins[parent]))),
+                    u,
+                    v,
+                    free_beta,
+                    offset.then_some(0.0),
+                )
+            }
+            JointKind::Ball => ChainJoint::ball(Point3::from(into(&(center - origins[parent])))),
+            JointKind::ParallelHinge => {
+                ChainJoint::parallel_hinge(Point3::from(into(&(center - origins[parent]))))
+            }
+        };
+        let node = &nodes[i];
+        segments.push(ChainSegment {
+            parent: Some(parent),
+            joint: Some(cj),
+            markers: lab_markers(node.seg, &node.labels)
+                .iter()
+                .map(|p| Point3::from(into(&(p.coords - center))))
+                .collect(),
+        });
+    }
+    let pose0 = ChainPose {
+        root: root_frame,
+        joints: vec![JointAngles::default(); nodes.len()],
+    };
+    Ok((ChainModel { segments }, pose0, hm.warnings))
+}
+
+/// Each chain marker's trajectory, in the chain's order.
+fn observations(data: &MarkerData, nodes: &[Node]) -> Result<Vec<Vec<Option<Point3<f64>>>>, Error> {
+    let mut out = Vec::new();
+    let mut missing = Vec::new();
+    for n in nodes {
+        for l in &n.labels {
+            match data.marker_index(l) {
+                Some(i) => out.push(data.trajectory(i).to_vec()),
+                None => missing.push(l.clone()),
+            }
+        }
+    }
+    if !missing.is_empty() {
+        let total = nodes.iter().map(|n| n.labels.len()).sum();
+        return Err(crate::trial::missing_labels(
+            data,
+            &missing,
+            total,
+            "the protocol's",
+        ));
+    }
+    Ok(out)
+}
+
+/// Every frame's state by inverse kinematics, each started from the frame
+/// before (the root from its own markers where it has three).
+fn start_poses(
+    model: &ChainModel,
+    observed: &[Vec<Option<Point3<f64>>>],
+    pose0: &ChainPose,
+    options: &ChainOptions,
+) -> Vec<ChainPose> {
+    let n_frames = observed.first().map_or(0, Vec::len);
+    let n_root = model.segments[0].markers.len();
+    let mut out: Vec<ChainPose> = Vec::with_capacity(n_frames);
+    let mut prev = pose0.clone();
+    for f in 0..n_frames {
+        let frame: Vec<Option<Point3<f64>>> = observed.iter().map(|m| m[f]).collect();
+        let mut start = prev.clone();
+        if let Some(root) = fit_rigid(&model.segments[0].markers, &frame[..n_root]) {
+            start.root = root;
+        }
+        let pose = fit_chain_pose(model, &frame, &start, options)
+            .map(|(p, _)| p)
+            .unwrap_or(start);
+        prev = pose.clone();
+        out.push(pose);
+    }
+    out
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Calibrates the hand as one kinematic chain (see the module docs).
+pub(super) fn calibrate_chain(
+    data: &MarkerData,
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+) -> Result<Calibration, Error> {
+    let source = data.source.clone();
+    let mut nodes = nodes(protocol, &source)?;
+    let observed = observations(data, &nodes)?;
+    if data.n_frames() < handkin_fit::MIN_FRAMES {
+        return Err(request(format!(
+            "{source}: {} frames; the chain fit needs at least {}",
+            data.n_frames(),
+            handkin_fit::MIN_FRAMES
+        )));
+    }
+    let (start, pose0, mut warnings) = hierarchical_start(data, protocol, opts, &mut nodes)?;
+    let ik = ChainOptions {
+        huber_mm: None,
+        max_iterations: 50,
+        tolerance: 1e-10,
+    };
+    let poses = start_poses(&start, &observed, &pose0, &ik);
+    let residuals0: Vec<f64> = poses
+        .iter()
+        .enumerate()
+        .flat_map(|(f, p)| {
+            chain_markers(&start, p)
+                .into_iter()
+                .zip(observed.iter().map(move |m| m[f]))
+                .filter_map(|(q, o)| o.map(|o| (q - o).norm()))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let huber = (2.5 * median(residuals0)).max(HUBER_MIN_MM);
+    let fit = fit_chain(
+        &start,
+        &observed,
+        &poses,
+        &ChainOptions {
+            huber_mm: Some(huber),
+            max_iterations: 100,
+            tolerance: 1e-10,
+        },
+    )
+    .map_err(|e| Error::fit(format!("{source}: chain fit"), e))?;
+    if fit.stop == ChainStop::MaxIterations {
+        warnings.push(format!(
+            "{source}: chain fit: stopped at the iteration limit ({}) before converging",
+            fit.iterations
+        ));
+    }
+    if fit.outliers > 0 {
+        warnings.push(format!(
+            "{source}: chain fit: {} samples end more than {huber:.2} mm from the model and were down-weighted \
+             (Huber's loss): ghost samples, label swaps or skin artefact",
+            fit.outliers
+        ));
+    }
+    Ok(model_file(
+        data, protocol, opts, &nodes, &fit, &observed, huber, warnings,
+    ))
+}
+
+/// The model file of a chain fit.
+#[allow(clippy::too_many_arguments)]
+fn model_file(
+    data: &MarkerData,
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+    nodes: &[Node],
+    fit: &handkin_fit::ChainFit,
+    observed: &[Vec<Option<Point3<f64>>>],
+    huber: f64,
+    warnings: Vec<String>,
+) -> Calibration {
+    let model = &fit.model;
+    let pose0 = &fit.poses[0];
+    let lab = chain_segment_poses(model, pose0);
+    // Each segment's first marker index in the chain's order.
+    let mut first = Vec::with_capacity(nodes.len());
+    let mut m = 0;
+    for seg in &model.segments {
+        first.push(m);
+        m += seg.markers.len();
+    }
+    let mut segments = BTreeMap::new();
+    let mut chain_segments = Vec::new();
+    let mut joints = BTreeMap::new();
+    let mut residuals = Vec::new();
+    for (i, node) in nodes.iter().enumerate() {
+        let seg = &model.segments[i];
+        segments.insert(
+            node.seg.id(),
+            SegmentJson {
+                markers: node
+                    .labels
+                    .iter()
+                    .cloned()
+                    .zip(seg.markers.iter().map(|p| xyz(&p.coords)))
+                    .collect(),
+                lab_from_segment: Some(frame_json(&lab[i])),
+            },
+        );
+        let cj = seg.joint.as_ref();
+        chain_segments.push(ChainSegmentJson {
+            segment: node.seg.id(),
+            parent: node.parent.map(|p| nodes[p].seg.id()),
+            joint: node.joint.map(|j| j.id()),
+            kind: cj.map(|j| {
+                match j.kind {
+                    JointKind::Hinge => "hinge",
+                    JointKind::ParallelHinge => "hinge parallel to its parent's",
+                    JointKind::TwoAxis { .. } => "two-axis",
+                    JointKind::Ball => "ball",
+                }
+                .to_string()
+            }),
+            center: cj.map_or([0.0; 3], |j| xyz(&j.center.coords)),
+            axes: cj.map_or([1.0, 0.0, 0.0, 0.0], |j| {
+                let q = j.axes.quaternion();
+                [q.w, q.i, q.j, q.k]
+            }),
+            beta_deg: cj.map_or(90.0, |j| j.beta.to_degrees()),
+            free_beta: cj.is_some_and(|j| {
+                matches!(
+                    j.kind,
+                    JointKind::TwoAxis {
+                        free_beta: true,
+                        ..
+                    }
+                )
+            }),
+            offset_mm: cj.map_or(0.0, |j| j.offset),
+            offset: cj.is_some_and(|j| matches!(j.kind, JointKind::TwoAxis { offset: true, .. })),
+            first_axis: if node.first_is_flexion {
+                "flexion"
+            } else {
+                "abduction"
+            }
+            .to_string(),
+            markers: node.labels.clone(),
+        });
+        let (Some(joint), Some(cj), Some(parent)) = (node.joint, cj, node.parent) else {
+            continue;
+        };
+        // The joint in the lab at the reference frame, and in its parent.
+        let parent_pose = lab[parent];
+        let center_lab = parent_pose * cj.center;
+        let u_parent = cj.first_axis().into_inner();
+        let (flex_parent, abd_parent) = match cj.kind {
+            JointKind::TwoAxis { .. } => {
+                let r1 =
+                    UnitQuaternion::from_axis_angle(&cj.first_axis(), pose0.joints[i].angles[0]);
+                let v_parent = r1 * cj.second_axis().into_inner();
+                if node.first_is_flexion {
+                    (u_parent, Some(v_parent))
+                } else {
+                    (v_parent, Some(u_parent))
+                }
+            }
+            _ => (u_parent, None),
+        };
+        let to_lab = |v: &Vector3<f64>| parent_pose.rotation * v;
+        let flexion = to_lab(&flex_parent);
+        let abduction = abd_parent.map(|a| to_lab(&a));
+        let distal = lab[i].rotation * centroid(&seg.markers) + lab[i].translation.vector
+            - center_lab.coords;
+        let y = match abduction {
+            Some(a) => (a - flexion * flexion.dot(&a)).normalize(),
+            None => (distal - flexion * flexion.dot(&distal)).normalize(),
+        };
+        let child_rms = {
+            let r = &fit.marker_rms_mm[first[i]..first[i] + seg.markers.len()];
+            (r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64).sqrt()
+        };
+        joints.insert(
+            joint.id(),
+            JointJson {
+                center: xyz(&center_lab.coords),
+                axes: AxesJson {
+                    flexion: xyz(&flexion),
+                    abduction: abduction.map(|a| xyz(&a)),
+                },
+                parent: joint.parent().id(),
+                child: joint.child().id(),
+                center_in_parent: xyz(&cj.center.coords),
+                axes_in_parent: AxesJson {
+                    flexion: xyz(&flex_parent),
+                    abduction: abd_parent.map(|a| xyz(&a)),
+                },
+                functional_frame: Some(FrameJson {
+                    origin: xyz(&center_lab.coords),
+                    x: xyz(&flexion),
+                    y: xyz(&y),
+                    z: xyz(&flexion.cross(&y)),
+                }),
+                quality: Some(serde_json::Value::Array(vec![json!({
+                    "fit": "whole chain",
+                    "kind": chain_segments[i].kind,
+                    "fixed_in_parent": chain_segments[i].first_axis,
+                    "beta_deg": cj.beta.to_degrees(),
+                    "child_marker_rms_mm": child_rms,
+                })])),
+                confidence: None,
+                rom_check: Vec::new(),
+            },
+        );
+        residuals.push(ResidualSeries {
+            joint,
+            fit: "chain".to_string(),
+            markers: node.labels.clone(),
+            values_mm: frame_rms(fit, observed, first[i], seg.markers.len()),
+        });
+    }
+    let mut unique = Vec::new();
+    for w in warnings {
+        if !unique.contains(&w) {
+            unique.push(w);
+        }
+    }
+    let model_json = ModelJson {
+        handkin_version: env!("CARGO_PKG_VERSION").to_string(),
+        side: protocol.side,
+        method: opts.method.name().to_string(),
+        protocol: protocol.name.clone(),
+        reference_frame: 0,
+        segments,
+        joints,
+        bootstrap: None,
+        warnings: unique,
+        chain: Some(ChainJson {
+            segments: chain_segments,
+            rms_mm: fit.rms_mm,
+            huber_mm: huber,
+            outliers: fit.outliers,
+            iterations: fit.iterations,
+            stop: match fit.stop {
+                ChainStop::Converged => "converged",
+                ChainStop::NoDescent => "no descent",
+                ChainStop::MaxIterations => "iteration limit",
+            }
+            .to_string(),
+            start: "hierarchical".to_string(),
+        }),
+    };
+    Calibration {
+        model: model_json,
+        residuals,
+        rate_hz: data.rate_hz,
+        first_frame: data.first_frame,
+    }
+}
+
+fn centroid(ps: &[Point3<f64>]) -> Vector3<f64> {
+    ps.iter().map(|p| p.coords).sum::<Vector3<f64>>() / ps.len().max(1) as f64
+}
+
+/// Per frame, the RMS residual of the chain's markers `first..first + n`
+/// (`None` where none of them is present).
+fn frame_rms(
+    fit: &handkin_fit::ChainFit,
+    observed: &[Vec<Option<Point3<f64>>>],
+    first: usize,
+    n: usize,
+) -> Vec<Option<f64>> {
+    fit.poses
+        .iter()
+        .enumerate()
+        .map(|(f, pose)| {
+            let at = chain_markers(&fit.model, pose);
+            let sq: Vec<f64> = (first..first + n)
+                .filter_map(|m| observed[m][f].map(|o| (at[m] - o).norm_squared()))
+                .collect();
+            (!sq.is_empty()).then(|| (sq.iter().sum::<f64>() / sq.len() as f64).sqrt())
+        })
+        .collect()
+}
