@@ -57,10 +57,6 @@ use rayon::prelude::*;
 
 use crate::error::{FitError, FitErrorKind};
 
-/// A step whose every component is below this (mm or radians) ends the fit:
-/// the cost's relative fall is no guide when the cost is near zero.
-const STEP_TOL: f64 = 1e-9;
-
 /// How a joint moves its child.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JointKind {
@@ -268,6 +264,10 @@ pub struct ChainOptions {
     pub max_iterations: usize,
     /// Stop when an accepted step lowers the cost by less than this fraction.
     pub tolerance: f64,
+    /// Stop when no parameter of an accepted step exceeds this (mm or
+    /// radians): the model's for [`fit_chain`], the frame's for
+    /// [`fit_chain_pose`].
+    pub step_tolerance: f64,
 }
 
 impl Default for ChainOptions {
@@ -276,6 +276,7 @@ impl Default for ChainOptions {
             huber_mm: Some(2.0),
             max_iterations: 100,
             tolerance: 1e-9,
+            step_tolerance: 1e-4,
         }
     }
 }
@@ -889,7 +890,7 @@ pub fn fit_chain(
             let new_cost = total_cost(&new_model, &new_poses);
             if new_cost.is_finite() && new_cost < cost {
                 let drop = (cost - new_cost) / cost.max(f64::MIN_POSITIVE);
-                let tiny = dg.amax() < STEP_TOL && df.iter().all(|d| d.amax() < STEP_TOL);
+                let tiny = dg.amax() < options.step_tolerance;
                 model = new_model;
                 poses = new_poses;
                 cost = new_cost;
@@ -1110,7 +1111,7 @@ pub fn fit_chain_pose(
                     pose = next;
                     cost = c;
                     lambda = (lambda / 3.0).max(1e-9);
-                    accepted = drop >= options.tolerance && d.amax() >= STEP_TOL;
+                    accepted = drop >= options.tolerance && d.amax() >= options.step_tolerance;
                     break;
                 }
             }

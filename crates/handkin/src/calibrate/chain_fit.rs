@@ -34,6 +34,7 @@ use handkin_fit::{
 };
 use handkin_io::MarkerData;
 use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
+use rayon::prelude::*;
 use serde_json::json;
 
 use crate::error::{Error, ErrorKind};
@@ -48,6 +49,17 @@ use super::{CalMethod, Calibration, CalibrationOptions, ResidualSeries, calibrat
 /// The smallest Huber threshold, mm: below it a noise-free trial's
 /// rounding would count as outliers.
 pub const HUBER_MIN_MM: f64 = 0.05;
+
+/// The most frames of the coarse fit that starts the fit of every frame.
+pub const COARSE_FRAMES: usize = 300;
+
+/// Inverse kinematics for the starting states: plain least squares.
+const IK: ChainOptions = ChainOptions {
+    huber_mm: None,
+    max_iterations: 50,
+    tolerance: 1e-10,
+    step_tolerance: 1e-7,
+};
 
 /// One segment of the chain, with what the model file needs to name it.
 struct Node {
@@ -343,6 +355,25 @@ fn start_poses(
     out
 }
 
+/// Every present sample's distance from the model.
+fn residual_norms(
+    model: &ChainModel,
+    poses: &[ChainPose],
+    observed: &[Vec<Option<Point3<f64>>>],
+) -> Vec<f64> {
+    poses
+        .iter()
+        .enumerate()
+        .flat_map(|(f, p)| {
+            chain_markers(model, p)
+                .into_iter()
+                .zip(observed.iter().map(move |m| m[f]))
+                .filter_map(|(q, o)| o.map(|o| (q - o).norm()))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return 0.0;
@@ -368,35 +399,39 @@ pub(super) fn calibrate_chain(
         )));
     }
     let (start, pose0, mut warnings) = hierarchical_start(data, protocol, opts, &mut nodes)?;
-    let ik = ChainOptions {
-        huber_mm: None,
-        max_iterations: 50,
-        tolerance: 1e-10,
-    };
-    let poses = start_poses(&start, &observed, &pose0, &ik);
-    let residuals0: Vec<f64> = poses
+    let n_frames = data.n_frames();
+    // Coarse to fine: the model first from every `stride`-th frame, each
+    // started by inverse kinematics from the frame before; then every frame,
+    // each started from its coarse neighbour's state.
+    let stride = n_frames.div_ceil(COARSE_FRAMES).max(1);
+    let coarse: Vec<Vec<Option<Point3<f64>>>> = observed
         .iter()
-        .enumerate()
-        .flat_map(|(f, p)| {
-            chain_markers(&start, p)
-                .into_iter()
-                .zip(observed.iter().map(move |m| m[f]))
-                .filter_map(|(q, o)| o.map(|o| (q - o).norm()))
-                .collect::<Vec<_>>()
-        })
+        .map(|m| m.iter().step_by(stride).copied().collect())
         .collect();
-    let huber = (2.5 * median(residuals0)).max(HUBER_MIN_MM);
-    let fit = fit_chain(
-        &start,
-        &observed,
-        &poses,
-        &ChainOptions {
-            huber_mm: Some(huber),
-            max_iterations: 100,
-            tolerance: 1e-10,
-        },
-    )
-    .map_err(|e| Error::fit(format!("{source}: chain fit"), e))?;
+    let coarse_start = start_poses(&start, &coarse, &pose0, &IK);
+    let huber = (2.5 * median(residual_norms(&start, &coarse_start, &coarse))).max(HUBER_MIN_MM);
+    let robust = ChainOptions {
+        huber_mm: Some(huber),
+        max_iterations: 100,
+        tolerance: 1e-10,
+        // A micrometre or a twentieth of a millidegree: far below the noise.
+        step_tolerance: 1e-3,
+    };
+    let fail = |e| Error::fit(format!("{source}: chain fit"), e);
+    let mut fit = fit_chain(&start, &coarse, &coarse_start, &robust).map_err(fail)?;
+    if stride > 1 {
+        let poses: Vec<ChainPose> = (0..n_frames)
+            .into_par_iter()
+            .map(|f| {
+                let near = &fit.poses[(f / stride).min(fit.poses.len() - 1)];
+                let frame: Vec<Option<Point3<f64>>> = observed.iter().map(|m| m[f]).collect();
+                fit_chain_pose(&fit.model, &frame, near, &IK).map_or_else(|_| near.clone(), |p| p.0)
+            })
+            .collect();
+        let coarse_iterations = fit.iterations;
+        fit = fit_chain(&fit.model, &observed, &poses, &robust).map_err(fail)?;
+        fit.iterations += coarse_iterations;
+    }
     if fit.stop == ChainStop::MaxIterations {
         warnings.push(format!(
             "{source}: chain fit: stopped at the iteration limit ({}) before converging",
