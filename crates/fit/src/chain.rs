@@ -1286,6 +1286,7 @@ mod tests {
                 &poses,
                 &ChainOptions {
                     huber_mm: None,
+                    step_tolerance: 1e-10,
                     ..Default::default()
                 },
             )
