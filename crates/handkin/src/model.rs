@@ -355,6 +355,12 @@ pub struct ChainSegmentJson {
     pub first_axis: String,
     /// The segment's marker labels, in the chain's order.
     pub markers: Vec<String>,
+    /// The joint's angles at the reference frame, degrees: a hinge's in the
+    /// first place, a two-axis joint's about its first then its second axis.
+    /// Angles are measured from them.
+    pub reference_angles_deg: [f64; 2],
+    /// A ball joint's rotation at the reference frame, a unit quaternion `[w, x, y, z]`.
+    pub reference_rotation: [f64; 4],
 }
 
 #[cfg(test)]

@@ -528,6 +528,11 @@ fn model_file(
             }
             .to_string(),
             markers: node.labels.clone(),
+            reference_angles_deg: pose0.joints[i].angles.map(f64::to_degrees),
+            reference_rotation: {
+                let q = pose0.joints[i].rotation.quaternion();
+                [q.w, q.i, q.j, q.k]
+            },
         });
         let (Some(joint), Some(cj), Some(parent)) = (node.joint, cj, node.parent) else {
             continue;
