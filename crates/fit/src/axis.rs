@@ -32,6 +32,12 @@
 //!   sagitta is as small as the noise), it also starts from the other
 //!   candidate normal and keeps the better fit, with a warning.
 //!
+//! - [`fit_axis_held`]: the direction given, only the point fitted: the
+//!   geometric cost above with the axis held parallel to the given direction,
+//!   which for markers flattened onto one plane normal to it is the fit of
+//!   concentric circles in that plane: two parameters, by Newton's method on
+//!   the cost with the radii projected out.
+//!
 //! The reported point is the point of the axis closest to the centroid of all
 //! samples, so that estimates by different methods compare directly, and the
 //! direction's sign is chosen so that its largest component is positive.
@@ -596,6 +602,241 @@ pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitErro
         es_point,
         es_direction,
         iterations,
+        warnings,
+    })
+}
+
+/// Newton steps [`held_point`] takes at most.
+const HELD_MAX_STEPS: usize = 100;
+
+/// Cost, gradient and Hessian (exact, and Gauss–Newton) in the plane of the
+/// concentric-circle fit about `c`: Σ_i Σ_j (ρ_ij − ρ̄_i)², ρ_ij = |x_ij − c|,
+/// the radii ρ̄_i projected out. With u = (x − c)/ρ and n_i samples:
+/// ∇ = −2 Σ_i [Σ_j (x − c) − ρ̄_i Σ_j u] and
+/// ∇² = 2 Σ_i [n_i I − (Σ_j u)(Σ_j u)ᵀ/n_i − ρ̄_i Σ_j (I − uuᵀ)/ρ].
+fn held_system(
+    markers: &[Vec<[f64; 2]>],
+    c: &[f64; 2],
+) -> (
+    f64,
+    nalgebra::Vector2<f64>,
+    nalgebra::Matrix2<f64>,
+    nalgebra::Matrix2<f64>,
+) {
+    use nalgebra::{Matrix2, Vector2};
+    let (mut f, mut g, mut h, mut gn) = (0.0, Vector2::zeros(), Matrix2::zeros(), Matrix2::zeros());
+    for m in markers {
+        let (mut n, mut sr, mut srr) = (0.0, 0.0, 0.0);
+        let (mut sx, mut sy, mut su, mut sv) = (0.0, 0.0, 0.0, 0.0);
+        // Σ (I − uuᵀ)/ρ and Σ uuᵀ, upper triangles.
+        let (mut a11, mut a12, mut a22) = (0.0, 0.0, 0.0);
+        let (mut b11, mut b12, mut b22) = (0.0, 0.0, 0.0);
+        for p in m {
+            let (x, y) = (p[0] - c[0], p[1] - c[1]);
+            let rho = (x * x + y * y).sqrt();
+            if rho <= 1e-9 {
+                continue;
+            }
+            let inv = 1.0 / rho;
+            let (u, v) = (x * inv, y * inv);
+            n += 1.0;
+            sr += rho;
+            srr += rho * rho;
+            sx += x;
+            sy += y;
+            su += u;
+            sv += v;
+            a11 += (1.0 - u * u) * inv;
+            a12 -= u * v * inv;
+            a22 += (1.0 - v * v) * inv;
+            b11 += u * u;
+            b12 += u * v;
+            b22 += v * v;
+        }
+        if n == 0.0 {
+            continue;
+        }
+        let rbar = sr / n;
+        f += srr - sr * rbar;
+        g += Vector2::new(sx - rbar * su, sy - rbar * sv) * -2.0;
+        h += Matrix2::new(
+            n - su * su / n - rbar * a11,
+            -su * sv / n - rbar * a12,
+            -su * sv / n - rbar * a12,
+            n - sv * sv / n - rbar * a22,
+        ) * 2.0;
+        gn += Matrix2::new(
+            b11 - su * su / n,
+            b12 - su * sv / n,
+            b12 - su * sv / n,
+            b22 - sv * sv / n,
+        ) * 2.0;
+    }
+    (f, g, h, gn)
+}
+
+/// The centre, in the plane, of concentric circles through each marker's
+/// samples (2-D coordinates), from `c`: Newton steps (Gauss–Newton where the
+/// Hessian is not positive definite), halved until the cost does not rise,
+/// until a step is below 1e-10 of the scale (quadratic convergence leaves
+/// round-off after it). Gives the centre and the steps taken.
+fn held_point(
+    markers: &[Vec<[f64; 2]>],
+    mut c: [f64; 2],
+    scale: f64,
+) -> Result<([f64; 2], usize), FitError> {
+    let singular = || {
+        FitError::new(
+            FitErrorKind::IllPosed,
+            "geometric: the circle-fit matrix is singular: the motion does not determine an axis",
+        )
+    };
+    let (mut f, mut g, mut h, mut gn) = held_system(markers, &c);
+    for it in 1..=HELD_MAX_STEPS {
+        let step = h
+            .cholesky()
+            .or_else(|| gn.cholesky())
+            .map(|ch| ch.solve(&(-g)))
+            .ok_or_else(singular)?;
+        if !step.iter().all(|x| x.is_finite()) {
+            return Err(singular());
+        }
+        let mut t = 1.0;
+        let mut accepted = None;
+        for _ in 0..40 {
+            let trial = [c[0] + t * step[0], c[1] + t * step[1]];
+            let sys = held_system(markers, &trial);
+            if sys.0.is_finite() && sys.0 <= f {
+                accepted = Some((trial, sys));
+                break;
+            }
+            t *= 0.5;
+        }
+        // No decrease along a descent direction: the cost is at its round-off floor.
+        let Some((trial, sys)) = accepted else {
+            return Ok((c, it));
+        };
+        let size = t * step.norm();
+        c = trial;
+        (f, g, h, gn) = sys;
+        if size < 1e-10 * (1.0 + scale) {
+            return Ok((c, it));
+        }
+    }
+    Ok((c, HELD_MAX_STEPS))
+}
+
+/// [`fit_axis`] with the axis's direction given: only its point is fitted, by
+/// the geometric cost with the direction held (the method reported is
+/// [`AxisMethod::Geometric`]); [`AxisOptions::start`]'s point, when given, is
+/// the start instead of the closed form's. Meant for markers already
+/// flattened onto one plane normal to `direction` (their heights about it
+/// removed), where the held cost is the concentric-circle fit in that plane;
+/// on other data the heights do not move the point, and the diagnostics
+/// (which read the 3-D scatter) describe the data as given.
+///
+/// # Errors
+/// As [`fit_axis`].
+pub fn fit_axis_held(
+    t: &Trajectories,
+    direction: &Unit<Vector3<f64>>,
+    opts: &AxisOptions,
+) -> Result<AxisFit, FitError> {
+    let cloud = Cloud::new(t)?;
+    let alg = Algebraic::new(&cloud);
+    center::check_motion(&alg, t)?;
+    let planarity = if alg.eig[0] > 0.0 {
+        (alg.eig[2] / alg.eig[0]).max(0.0)
+    } else {
+        1.0
+    };
+    let mut warnings = Vec::new();
+    if !cloud.dropped.is_empty() {
+        warnings.push(format!(
+            "left out markers with fewer than {} samples: {}",
+            crate::MIN_FRAMES,
+            cloud.dropped.join(", ")
+        ));
+    }
+    let g = cloud.centroid();
+    let a = direction.into_inner();
+    let p0 = match opts.start {
+        Some((p, _)) => p.coords - cloud.origin,
+        None => cfs_line(&alg)?.point,
+    };
+    let start = Line { point: p0, dir: a }.through_nearest(&g);
+    let (e1, e2) = plane_basis(&a);
+    let markers: Vec<Vec<[f64; 2]>> = cloud
+        .markers
+        .iter()
+        .map(|m| {
+            (0..m.len())
+                .map(|j| {
+                    let w = m.point(j) - start.point;
+                    [e1.dot(&w), e2.dot(&w)]
+                })
+                .collect()
+        })
+        .collect();
+    let scale = mean_distances(&cloud, &start)
+        .iter()
+        .cloned()
+        .fold(1.0, f64::max);
+    let (c, iterations) = held_point(&markers, [0.0, 0.0], scale)?;
+    let line = Line {
+        point: start.point + e1 * c[0] + e2 * c[1],
+        dir: a,
+    }
+    .through_nearest(&g);
+    if !line.point.iter().all(|v| v.is_finite()) {
+        return Err(FitError::new(
+            FitErrorKind::Numerical,
+            "geometric: the estimate is not finite",
+        ));
+    }
+    let mut dir = line.dir;
+    let imax = dir.iamax();
+    if dir[imax] < 0.0 {
+        dir = -dir;
+    }
+    let line = Line {
+        point: line.point,
+        dir,
+    };
+    let conditioning = if alg.eig[0] > 0.0 {
+        (alg.eig[1] / alg.eig[0]).max(0.0)
+    } else {
+        0.0
+    };
+    if planarity > PLANARITY_WARN {
+        warnings.push(format!(
+            "the motion leaves the plane of rotation (out-of-plane spread ratio {planarity:.3}, above \
+             {PLANARITY_WARN}): noise, or not a pure hinge, so the axis is an average"
+        ));
+    }
+    if conditioning < diag::CONDITIONING_WARN {
+        warnings.push(format!(
+            "poorly conditioned ({conditioning:.1e}): the arcs are short, so the axis position \
+             across the plane of rotation is weakly determined"
+        ));
+    }
+    let summary = summarize(&cloud, &alg, t, &line, opts.start.is_some())?;
+    warnings.extend(summary.1);
+    let s = summary.0;
+    Ok(AxisFit {
+        point: Point3::from(line.point + cloud.origin),
+        direction: Unit::new_normalize(line.dir),
+        method: AxisMethod::Geometric,
+        rms_mm: s.rms,
+        markers: s.markers,
+        frames_used: cloud.frames_used,
+        frames_skipped: cloud.frames_skipped,
+        rom_deg: s.rom_deg,
+        conditioning,
+        planarity,
+        es_point: None,
+        es_direction: None,
+        iterations: Some(iterations),
         warnings,
     })
 }

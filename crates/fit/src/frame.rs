@@ -7,7 +7,10 @@
 //! and right-handed. In every frame of a trial the reference shape is then
 //! fitted to the present markers by the least-squares rotation of Söderkvist
 //! and Wedin (SVD of the cross-covariance with the determinant corrected, so
-//! that a reflection is never returned). The reference shape is the mean,
+//! that a reflection is never returned). When tracking, the same rotation is
+//! reached by a few Newton steps from the previous frame's (the SVD where
+//! those do not converge), and the shape's collinearity with every marker
+//! present is checked once. The reference shape is the mean,
 //! over every complete frame, of the markers expressed in a first estimate of
 //! the frame, so that noise in any one frame does not define the segment.
 
@@ -84,35 +87,194 @@ pub fn principal_frame(points: &[Point3<f64>]) -> Result<Isometry3<f64>, FitErro
 /// Pairs where `b` is missing are ignored. Returns `None` with fewer than three
 /// pairs or when the present points of `a` are collinear.
 pub fn fit_rigid(a: &[Point3<f64>], b: &[Option<Point3<f64>>]) -> Option<Isometry3<f64>> {
-    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = a
-        .iter()
-        .zip(b)
-        .filter_map(|(a, b)| b.map(|b| (a.coords, b.coords)))
-        .collect();
-    if pairs.len() < 3 {
+    let p = Pairs::of(a, b)?;
+    if !spread_not_collinear(&p.saa()) {
         return None;
     }
-    let n = pairs.len() as f64;
-    let ca = pairs.iter().map(|p| p.0).sum::<Vector3<f64>>() / n;
-    let cb = pairs.iter().map(|p| p.1).sum::<Vector3<f64>>() / n;
-    let mut h = Matrix3::zeros();
-    let mut saa = Matrix3::zeros();
-    for (pa, pb) in &pairs {
-        let da = pa - ca;
-        h += (pb - cb) * da.transpose();
-        saa += da * da.transpose();
+    p.fit(None)
+}
+
+/// The present pairs of a rigid fit: their centroids, and the cross-covariance
+/// Σ (b − b̄)(a − ā)ᵀ.
+struct Pairs<'a> {
+    a: &'a [Point3<f64>],
+    b: &'a [Option<Point3<f64>>],
+    ca: Vector3<f64>,
+    cb: Vector3<f64>,
+    h: Matrix3<f64>,
+}
+
+impl<'a> Pairs<'a> {
+    /// `None` with fewer than three pairs.
+    fn of(a: &'a [Point3<f64>], b: &'a [Option<Point3<f64>>]) -> Option<Self> {
+        let (mut sa, mut sb, mut n) = (Vector3::zeros(), Vector3::zeros(), 0usize);
+        for (pa, pb) in a.iter().zip(b) {
+            if let Some(pb) = pb {
+                sa += pa.coords;
+                sb += pb.coords;
+                n += 1;
+            }
+        }
+        if n < 3 {
+            return None;
+        }
+        let (ca, cb) = (sa / n as f64, sb / n as f64);
+        let mut h = Matrix3::zeros();
+        for (pa, pb) in a.iter().zip(b) {
+            if let Some(pb) = pb {
+                h += (pb.coords - cb) * (pa.coords - ca).transpose();
+            }
+        }
+        Some(Self { a, b, ca, cb, h })
     }
-    let (vals, _) = crate::diag::eigen_desc(&saa);
-    if vals[0] <= 0.0 || (vals[1].max(0.0) / vals[0]).sqrt() < COLLINEAR_RATIO {
-        return None;
+
+    /// Σ (a − ā)(a − ā)ᵀ over the present pairs.
+    fn saa(&self) -> Matrix3<f64> {
+        let mut saa = Matrix3::zeros();
+        for (pa, pb) in self.a.iter().zip(self.b) {
+            if pb.is_some() {
+                let da = pa.coords - self.ca;
+                saa += da * da.transpose();
+            }
+        }
+        saa
     }
+
+    /// The least-squares rigid motion: from `start` (a nearby rotation, such
+    /// as the previous frame's) by Newton's method on the rotation, else (or
+    /// when Newton does not converge) by the SVD of the cross-covariance.
+    fn fit(&self, start: Option<&UnitQuaternion<f64>>) -> Option<Isometry3<f64>> {
+        let rot = match start.and_then(|q| newton_rotation(&self.h, q)) {
+            Some(q) => q,
+            None => svd_rotation(&self.h)?,
+        };
+        let t = self.cb - rot * self.ca;
+        Some(Isometry3::from_parts(Translation3::from(t), rot))
+    }
+}
+
+/// Whether a spread Σ (a − ā)(a − ā)ᵀ is not collinear (nor coincident): its
+/// second singular value at least [`COLLINEAR_RATIO`] of its first.
+fn spread_not_collinear(saa: &Matrix3<f64>) -> bool {
+    let (vals, _) = crate::diag::eigen_desc(saa);
+    vals[0] > 0.0 && (vals[1].max(0.0) / vals[0]).sqrt() >= COLLINEAR_RATIO
+}
+
+/// The rotation R maximising tr(Rᵀ H) (Söderkvist and Wedin): U diag(1, 1, d) Vᵀ
+/// from the SVD H = U S Vᵀ, d correcting the determinant.
+fn svd_rotation(h: &Matrix3<f64>) -> Option<UnitQuaternion<f64>> {
     let svd = h.svd(true, true);
     let (u, v_t) = (svd.u?, svd.v_t?);
     let d = (u * v_t).determinant().signum();
     let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * v_t;
-    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    let t = cb - rot * ca;
-    Some(Isometry3::from_parts(Translation3::from(t), rot))
+    Some(UnitQuaternion::from_rotation_matrix(
+        &Rotation3::from_matrix_unchecked(r),
+    ))
+}
+
+/// Newton steps taken before [`newton_rotation`] gives up (and the SVD is used).
+const NEWTON_MAX_STEPS: usize = 10;
+
+/// The same rotation as [`svd_rotation`], by Newton's method from `start` on
+/// R = R₀ exp([w]×): with M = R₀ᵀ H, the step is w = (tr M · I − sym M)⁻¹ γ,
+/// γ = (M₃₂ − M₂₃, M₁₃ − M₃₁, M₂₁ − M₁₂), applied as the quaternion
+/// q₀ (1, w/2), normalised. tr(Rᵀ H) has no local maximum on the rotations
+/// but the global one (Wahba's problem), and the matrix inverted is positive
+/// definite exactly where the cost is locally concave, so steps that shrink
+/// to round-off with that matrix positive definite end at the SVD's answer.
+/// `None` (use the SVD) when the matrix is not positive definite or the steps
+/// do not shrink.
+fn newton_rotation(h: &Matrix3<f64>, start: &UnitQuaternion<f64>) -> Option<UnitQuaternion<f64>> {
+    let mut q = start.into_inner();
+    for _ in 0..NEWTON_MAX_STEPS {
+        let r = UnitQuaternion::new_unchecked(q)
+            .to_rotation_matrix()
+            .into_inner();
+        let m = r.transpose() * h;
+        let gamma = Vector3::new(
+            m[(2, 1)] - m[(1, 2)],
+            m[(0, 2)] - m[(2, 0)],
+            m[(1, 0)] - m[(0, 1)],
+        );
+        let w = solve_spd3(
+            &(Matrix3::identity() * m.trace() - (m + m.transpose()) * 0.5),
+            &gamma,
+        )?;
+        q = (q * nalgebra::Quaternion::new(1.0, 0.5 * w.x, 0.5 * w.y, 0.5 * w.z)).normalize();
+        // Quadratic convergence: after a step below 1e-8 rad, what is left is round-off.
+        if w.norm_squared() < 1e-16 {
+            return Some(UnitQuaternion::new_unchecked(q));
+        }
+    }
+    None
+}
+
+/// x = A⁻¹ b for a symmetric 3×3 `a`, by its adjugate; `None` unless `a` is
+/// positive definite (its leading minors positive) and `x` finite.
+fn solve_spd3(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let (a11, a12, a13, a22, a23, a33) = (
+        a[(0, 0)],
+        a[(0, 1)],
+        a[(0, 2)],
+        a[(1, 1)],
+        a[(1, 2)],
+        a[(2, 2)],
+    );
+    let (c11, c12, c13) = (
+        a22 * a33 - a23 * a23,
+        a13 * a23 - a12 * a33,
+        a12 * a23 - a13 * a22,
+    );
+    let det = a11 * c11 + a12 * c12 + a13 * c13;
+    let minor2 = a11 * a22 - a12 * a12;
+    if !(a11 > 0.0 && minor2 > 0.0 && det > 0.0) {
+        return None;
+    }
+    let (c22, c23, c33) = (a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, minor2);
+    let x = Vector3::new(
+        c11 * b.x + c12 * b.y + c13 * b.z,
+        c12 * b.x + c22 * b.y + c23 * b.z,
+        c13 * b.x + c23 * b.y + c33 * b.z,
+    ) / det;
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// Rigid fits of one reference shape to many frames: the shape's collinearity
+/// with every marker present checked once, and each fit started from the
+/// previous one's rotation.
+struct Tracker<'a> {
+    reference: &'a [Point3<f64>],
+    /// Whether the whole shape is not collinear.
+    full_ok: bool,
+    last: Option<UnitQuaternion<f64>>,
+}
+
+impl<'a> Tracker<'a> {
+    fn new(reference: &'a [Point3<f64>]) -> Self {
+        let full: Vec<Option<Point3<f64>>> = reference.iter().copied().map(Some).collect();
+        let full_ok = Pairs::of(reference, &full).is_some_and(|p| spread_not_collinear(&p.saa()));
+        Self {
+            reference,
+            full_ok,
+            last: None,
+        }
+    }
+
+    /// [`fit_rigid`] of the reference shape to `b`.
+    fn fit(&mut self, b: &[Option<Point3<f64>>]) -> Option<Isometry3<f64>> {
+        let p = Pairs::of(self.reference, b)?;
+        let ok = if b.iter().all(Option::is_some) {
+            self.full_ok
+        } else {
+            spread_not_collinear(&p.saa())
+        };
+        if !ok {
+            return None;
+        }
+        let f = p.fit(self.last.as_ref())?;
+        self.last = Some(f.rotation);
+        Some(f)
+    }
 }
 
 /// A segment tracked through a trial by its technical frame.
@@ -205,11 +367,17 @@ pub fn track_segment(markers: &Trajectories) -> Result<SegmentFrames, FitError> 
     // One refinement: the mean shape over every complete frame.
     let mut sum = vec![Vector3::zeros(); m];
     let mut count = 0usize;
+    let mut tracker = Tracker::new(&reference);
+    let mut row = vec![None; m];
     for j in 0..n {
-        let Some(p) = complete(j) else { continue };
-        let opt: Vec<Option<Point3<f64>>> = p.iter().copied().map(Some).collect();
-        if let Some(f) = fit_rigid(&reference, &opt) {
-            for (s, q) in sum.iter_mut().zip(&p) {
+        for (i, r) in row.iter_mut().enumerate() {
+            *r = markers.marker(i)[j];
+        }
+        if row.iter().any(Option::is_none) {
+            continue;
+        }
+        if let Some(f) = tracker.fit(&row) {
+            for (s, q) in sum.iter_mut().zip(row.iter().flatten()) {
                 *s += f.inverse_transform_point(q).coords;
             }
             count += 1;
@@ -226,12 +394,12 @@ pub fn track_segment(markers: &Trajectories) -> Result<SegmentFrames, FitError> 
     let mut frames = Vec::with_capacity(n);
     let mut sq = 0.0;
     let mut k = 0usize;
-    let mut row = vec![None; m];
+    let mut tracker = Tracker::new(&reference);
     for j in 0..n {
         for (i, r) in row.iter_mut().enumerate() {
             *r = markers.marker(i)[j];
         }
-        let f = fit_rigid(&reference, &row);
+        let f = tracker.fit(&row);
         if let Some(f) = &f {
             for (a, b) in reference.iter().zip(&row) {
                 if let Some(b) = b {

@@ -32,7 +32,9 @@
 //! model of the wrist's two axes (Brand and Hollister 1993) and of the thumb's
 //! TM (Hollister et al. 1992, whose axes are not orthogonal).
 
-use nalgebra::{Matrix3, Matrix5, SymmetricEigen, Unit, UnitQuaternion, Vector3, Vector5};
+use nalgebra::{
+    Matrix3, Matrix5, SMatrix, SVector, SymmetricEigen, Unit, UnitQuaternion, Vector3, Vector5,
+};
 
 use crate::error::{FitError, FitErrorKind};
 
@@ -138,20 +140,191 @@ fn least_eigenvector(m: &Matrix3<f64>) -> Vector3<f64> {
     eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
 }
 
-/// Σ (aᵀx − c)² minimised over unit x: the least eigenvector of the scatter
-/// of the a's (centred when c is free).
-fn best_side(a: &[Vector3<f64>], free: bool, keep: &Vector3<f64>) -> Vector3<f64> {
-    let n = a.len() as f64;
-    let mean = if free {
-        a.iter().sum::<Vector3<f64>>() / n
+/// Σ (aᵀx − c)² minimised over unit x, given Σ aaᵀ (`scatter`) and Σ a
+/// (`sum`) over `n` vectors a: the least eigenvector of their scatter
+/// (centred when c is free), signed towards `keep`.
+fn best_side(
+    scatter: &Matrix3<f64>,
+    sum: &Vector3<f64>,
+    n: f64,
+    free: bool,
+    keep: &Vector3<f64>,
+) -> Vector3<f64> {
+    let m = if free {
+        scatter - sum * sum.transpose() / n
     } else {
-        Vector3::zeros()
+        *scatter
     };
-    let m = a.iter().fold(Matrix3::zeros(), |m, x| {
-        m + (x - mean) * (x - mean).transpose()
-    });
     let x = least_eigenvector(&m);
     if x.dot(keep) < 0.0 { -x } else { x }
+}
+
+/// The second moments of the rotations, so that every sum over the frames
+/// the fit needs of products of two rotations' entries costs O(1) in the
+/// frames: S = Σₜ vec(Rₜ) vec(Rₜ)ᵀ (entry (3i + j, 3k + l) is Σₜ Rₜᵢⱼ Rₜₖₗ)
+/// and Σₜ Rₜ.
+struct Moments {
+    s: SMatrix<f64, 9, 9>,
+    sum: Matrix3<f64>,
+    n: f64,
+}
+
+impl Moments {
+    fn of(rs: &[Matrix3<f64>]) -> Self {
+        let mut s = SMatrix::<f64, 9, 9>::zeros();
+        let mut sum = Matrix3::zeros();
+        for r in rs {
+            // Row-major: x[3i + j] = R_ij.
+            let x = SVector::<f64, 9>::from_fn(|k, _| r[(k / 3, k % 3)]);
+            // Only the lower triangle is written.
+            s.syger(1.0, &x, &x, 1.0);
+            sum += r;
+        }
+        s.fill_upper_triangle_with_lower_triangle();
+        Self {
+            s,
+            sum,
+            n: rs.len() as f64,
+        }
+    }
+
+    /// Σₜ (Rₜᵀ u)(Rₜᵀ u)ᵀ.
+    fn scatter_t(&self, u: &Vector3<f64>) -> Matrix3<f64> {
+        Matrix3::from_fn(|k, l| {
+            let mut x = 0.0;
+            for i in 0..3 {
+                for m in 0..3 {
+                    x += u[i] * u[m] * self.s[(3 * i + k, 3 * m + l)];
+                }
+            }
+            x
+        })
+    }
+
+    /// Σₜ (Rₜ v)(Rₜ v)ᵀ.
+    fn scatter(&self, v: &Vector3<f64>) -> Matrix3<f64> {
+        Matrix3::from_fn(|k, l| {
+            let mut x = 0.0;
+            for j in 0..3 {
+                for m in 0..3 {
+                    x += v[j] * v[m] * self.s[(3 * k + j, 3 * l + m)];
+                }
+            }
+            x
+        })
+    }
+
+    /// Σₜ Rₜ B Rₜᵀ.
+    fn sandwich(&self, b: &Matrix3<f64>) -> Matrix3<f64> {
+        Matrix3::from_fn(|i, j| {
+            let mut x = 0.0;
+            for k in 0..3 {
+                for l in 0..3 {
+                    x += b[(k, l)] * self.s[(3 * i + k, 3 * j + l)];
+                }
+            }
+            x
+        })
+    }
+
+    /// Σₜ Rₜᵀ A Rₜ.
+    fn sandwich_t(&self, a: &Matrix3<f64>) -> Matrix3<f64> {
+        Matrix3::from_fn(|i, j| {
+            let mut x = 0.0;
+            for k in 0..3 {
+                for l in 0..3 {
+                    x += a[(k, l)] * self.s[(3 * k + i, 3 * l + j)];
+                }
+            }
+            x
+        })
+    }
+}
+
+/// x ⊗ y as the 9-vector whose entry 3i + j is xᵢ yⱼ, so that xᵀ R y = (x ⊗ y) · vec(R).
+fn outer9(x: &Vector3<f64>, y: &Vector3<f64>) -> SVector<f64, 9> {
+    SVector::<f64, 9>::from_fn(|k, _| x[k / 3] * y[k % 3])
+}
+
+/// vec(R), row-major as [`outer9`].
+fn vec9(r: &Matrix3<f64>) -> SVector<f64, 9> {
+    SVector::<f64, 9>::from_fn(|k, _| r[(k / 3, k % 3)])
+}
+
+/// Σ_ab M_ab [e_a]×ᵀ S [e_b]×: with M = Σₜ wₜwₜᵀ, the sum over the frames of [wₜ]×ᵀ S [wₜ]×.
+fn cross_sandwich(m: &Matrix3<f64>, s: &Matrix3<f64>) -> Matrix3<f64> {
+    let e = [
+        Vector3::x().cross_matrix(),
+        Vector3::y().cross_matrix(),
+        Vector3::z().cross_matrix(),
+    ];
+    let mut out = Matrix3::zeros();
+    for a in 0..3 {
+        let left = e[a].transpose() * s;
+        for b in 0..3 {
+            out += left * e[b] * m[(a, b)];
+        }
+    }
+    out
+}
+
+/// The Gauss–Newton matrix JᵀJ and the gradient Jᵀr (minus ½ the gradient
+/// of the noise term, when there is one) of the Levenberg–Marquardt step at
+/// (u, v, c), in the tangent coordinates (p₁, p₂ about u; q₁, q₂ about v; c),
+/// from the rotations' moments: per frame the Jacobian row is
+/// (p₁ᵀRv, p₂ᵀRv, uᵀRq₁, uᵀRq₂, −1 when c is free) and the residual uᵀRv − c,
+/// each linear in vec(R).
+#[allow(clippy::too_many_arguments)]
+fn normal_equations(
+    mo: &Moments,
+    u: &Vector3<f64>,
+    v: &Vector3<f64>,
+    c: f64,
+    (p1, p2): (&Vector3<f64>, &Vector3<f64>),
+    (q1, q2): (&Vector3<f64>, &Vector3<f64>),
+    free: bool,
+    noise: Noise,
+) -> (Matrix5<f64>, Vector5<f64>) {
+    let b = [outer9(p1, v), outer9(p2, v), outer9(u, q1), outer9(u, q2)];
+    let e0 = outer9(u, v);
+    let sum = vec9(&mo.sum);
+    let s_e0 = mo.s * e0;
+    let mut jtj = Matrix5::<f64>::zeros();
+    let mut grad = Vector5::<f64>::zeros();
+    for k in 0..4 {
+        let sb = mo.s * b[k];
+        for l in k..4 {
+            let x = b[l].dot(&sb);
+            jtj[(k, l)] = x;
+            jtj[(l, k)] = x;
+        }
+        grad[k] = b[k].dot(&s_e0) - c * b[k].dot(&sum);
+        if free {
+            jtj[(k, 4)] = -b[k].dot(&sum);
+            jtj[(4, k)] = jtj[(k, 4)];
+        }
+    }
+    if free {
+        jtj[(4, 4)] = mo.n;
+        grad[4] = -(e0.dot(&sum) - mo.n * c);
+    }
+    if let Some((sp, sc)) = noise {
+        // ½ ∂qₜ summed over the frames: along p (u's tangent)
+        // pᵀ (Σ[w]×ᵀΣₚ[w]× + Σ R Bᵥ Rᵀ) u, and along q (v's tangent)
+        // qᵀ (Σ Rᵀ Aᵤ R + Σ[z]×ᵀΣ꜀[z]×) v, with w = Rv, z = Rᵀu,
+        // Aᵤ = [u]×ᵀ Σₚ [u]× and Bᵥ = [v]×ᵀ Σ꜀ [v]×.
+        let (ux, vx) = (u.cross_matrix(), v.cross_matrix());
+        let au = ux.transpose() * sp * ux;
+        let bv = vx.transpose() * sc * vx;
+        let gu = cross_sandwich(&mo.scatter(v), sp) + mo.sandwich(&bv);
+        let gv = mo.sandwich_t(&au) + cross_sandwich(&mo.scatter_t(u), sc);
+        let (gu_u, gv_v) = (gu * u, gv * v);
+        grad[0] -= p1.dot(&gu_u);
+        grad[1] -= p2.dot(&gu_u);
+        grad[2] -= q1.dot(&gv_v);
+        grad[3] -= q2.dot(&gv_v);
+    }
+    (jtj, grad)
 }
 
 fn cost(rs: &[Matrix3<f64>], u: &Vector3<f64>, v: &Vector3<f64>, c: f64) -> f64 {
@@ -188,6 +361,7 @@ fn corrected_cost(
 
 fn solve(
     rs: &[Matrix3<f64>],
+    mo: &Moments,
     u0: Vector3<f64>,
     v0: Vector3<f64>,
     beta: Option<f64>,
@@ -195,16 +369,13 @@ fn solve(
 ) -> Solved {
     let free = beta.is_none();
     let (mut u, mut v) = (u0.normalize(), v0.normalize());
-    let mean_c = |u: &Vector3<f64>, v: &Vector3<f64>| {
-        rs.iter().map(|r| u.dot(&(r * v))).sum::<f64>() / rs.len() as f64
-    };
+    let mean_c = |u: &Vector3<f64>, v: &Vector3<f64>| u.dot(&(mo.sum * v)) / mo.n;
     let mut c = beta.map_or_else(|| mean_c(&u, &v), f64::cos);
     // Alternating steps on the plain cost: each lowers it; a safe start.
+    // With u held, the a's are Rₜᵀu; with v held, the b's are Rₜv.
     for _ in 0..8 {
-        let a: Vec<Vector3<f64>> = rs.iter().map(|r| r.transpose() * u).collect();
-        v = best_side(&a, free, &v);
-        let b: Vec<Vector3<f64>> = rs.iter().map(|r| r * v).collect();
-        u = best_side(&b, free, &u);
+        v = best_side(&mo.scatter_t(&u), &(mo.sum.transpose() * u), mo.n, free, &v);
+        u = best_side(&mo.scatter(&v), &(mo.sum * v), mo.n, free, &u);
         if free {
             c = mean_c(&u, &v);
         }
@@ -219,28 +390,7 @@ fn solve(
         iterations += 1;
         let (p1, p2) = tangent(&u);
         let (q1, q2) = tangent(&v);
-        let mut jtj = Matrix5::<f64>::zeros();
-        let mut grad = Vector5::<f64>::zeros();
-        for r in rs {
-            let w = r * v;
-            let z = r.transpose() * u;
-            let res = u.dot(&w) - c;
-            let dc = if free { -1.0 } else { 0.0 };
-            let j = Vector5::new(p1.dot(&w), p2.dot(&w), q1.dot(&z), q2.dot(&z), dc);
-            jtj += j * j.transpose();
-            grad += j * res;
-            if let Some((sp, sc)) = noise {
-                // ½ ∂qₜ along each tangent direction.
-                let a = w.cross(&u);
-                let b = v.cross(&z);
-                let (spa, scb) = (sp * a, sc * b);
-                let du = |p: &Vector3<f64>| {
-                    w.cross(p).dot(&spa) + v.cross(&(r.transpose() * p)).dot(&scb)
-                };
-                let dv = |q: &Vector3<f64>| (r * q).cross(&u).dot(&spa) + q.cross(&z).dot(&scb);
-                grad -= Vector5::new(du(&p1), du(&p2), dv(&q1), dv(&q2), 0.0);
-            }
-        }
+        let (jtj, grad) = normal_equations(mo, &u, &v, c, (&p1, &p2), (&q1, &q2), free, noise);
         let mut improved = false;
         for _ in 0..12 {
             let mut a = jtj;
@@ -411,7 +561,8 @@ pub fn fit_two_axis(
         (Some(sp), Some(sc)) => Some((sp, sc)),
         _ => None,
     };
-    let run = |u0: Vector3<f64>, v0: Vector3<f64>| solve(&rs, u0, v0, opts.beta, noise);
+    let mo = Moments::of(&rs);
+    let run = |u0: Vector3<f64>, v0: Vector3<f64>| solve(&rs, &mo, u0, v0, opts.beta, noise);
     let a = run(e[0], mean.transpose() * e[1]);
     let b = run(e[1], mean.transpose() * e[0]);
     let (kept, other, first) = if a.cost <= b.cost {
@@ -555,6 +706,85 @@ mod tests {
 
     fn angle(a: &Unit<Vector3<f64>>, b: &Unit<Vector3<f64>>) -> f64 {
         a.dot(b).abs().min(1.0).acos().to_degrees()
+    }
+
+    /// The normal equations frame by frame, as the fit once built them.
+    #[allow(clippy::too_many_arguments)]
+    fn normal_equations_per_frame(
+        rs: &[Matrix3<f64>],
+        u: &Vector3<f64>,
+        v: &Vector3<f64>,
+        c: f64,
+        (p1, p2): (&Vector3<f64>, &Vector3<f64>),
+        (q1, q2): (&Vector3<f64>, &Vector3<f64>),
+        free: bool,
+        noise: Noise,
+    ) -> (Matrix5<f64>, Vector5<f64>) {
+        let mut jtj = Matrix5::<f64>::zeros();
+        let mut grad = Vector5::<f64>::zeros();
+        for r in rs {
+            let w = r * v;
+            let z = r.transpose() * u;
+            let res = u.dot(&w) - c;
+            let dc = if free { -1.0 } else { 0.0 };
+            let j = Vector5::new(p1.dot(&w), p2.dot(&w), q1.dot(&z), q2.dot(&z), dc);
+            jtj += j * j.transpose();
+            grad += j * res;
+            if let Some((sp, sc)) = noise {
+                let a = w.cross(u);
+                let b = v.cross(&z);
+                let (spa, scb) = (sp * a, sc * b);
+                let du = |p: &Vector3<f64>| {
+                    w.cross(p).dot(&spa) + v.cross(&(r.transpose() * p)).dot(&scb)
+                };
+                let dv = |q: &Vector3<f64>| (r * q).cross(u).dot(&spa) + q.cross(&z).dot(&scb);
+                grad -= Vector5::new(du(p1), du(p2), dv(q1), dv(q2), 0.0);
+            }
+        }
+        (jtj, grad)
+    }
+
+    #[test]
+    fn the_moments_give_the_per_frame_normal_equations() {
+        let u = Unit::new_normalize(Vector3::new(0.3, -0.2, 1.0));
+        let offset = UnitQuaternion::from_euler_angles(0.2, 0.5, -0.4);
+        let v = Unit::new_normalize(Vector3::new(-0.4, 1.0, 0.1));
+        let rs: Vec<Matrix3<f64>> = rotations(&u, &v, &offset, 0.02)
+            .iter()
+            .flatten()
+            .map(|q| q.to_rotation_matrix().into_inner())
+            .collect();
+        let mo = Moments::of(&rs);
+        let sp = Matrix3::new(3.0, 0.5, -0.2, 0.5, 2.0, 0.1, -0.2, 0.1, 1.0) * 1e-4;
+        let sc = Matrix3::new(1.0, -0.3, 0.2, -0.3, 2.5, 0.4, 0.2, 0.4, 2.0) * 1e-4;
+        let (x, y) = (
+            Vector3::new(0.1, 0.2, 0.97).normalize(),
+            Vector3::new(-0.3, 0.9, 0.2).normalize(),
+        );
+        let (p1, p2) = tangent(&x);
+        let (q1, q2) = tangent(&y);
+        for free in [false, true] {
+            for noise in [None, Some((&sp, &sc))] {
+                let c = if free { 0.1 } else { 0.0 };
+                let (j1, g1) =
+                    normal_equations(&mo, &x, &y, c, (&p1, &p2), (&q1, &q2), free, noise);
+                let (j2, g2) =
+                    normal_equations_per_frame(&rs, &x, &y, c, (&p1, &p2), (&q1, &q2), free, noise);
+                assert!((j1 - j2).norm() < 1e-9 * j2.norm(), "{j1} {j2}");
+                assert!((g1 - g2).norm() < 1e-9 * g2.norm(), "{g1} {g2}");
+            }
+        }
+        let (a, b) = (mo.scatter_t(&x), mo.scatter(&y));
+        let a2 = rs.iter().fold(Matrix3::zeros(), |m, r| {
+            let z = r.transpose() * x;
+            m + z * z.transpose()
+        });
+        let b2 = rs.iter().fold(Matrix3::zeros(), |m, r| {
+            let w = r * y;
+            m + w * w.transpose()
+        });
+        assert!((a - a2).norm() < 1e-9 * a2.norm());
+        assert!((b - b2).norm() < 1e-9 * b2.norm());
     }
 
     #[test]

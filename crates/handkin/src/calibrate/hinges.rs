@@ -9,6 +9,7 @@
 //! its plane ([`FREE_ARC_MIN`]). Also the check that a hinge's rotations stay
 //! on its axis ([`hinge_misfit`]).
 
+use handkin_fit::axis::fit_axis_held;
 use handkin_fit::{
     AxisFit, AxisMethod, AxisOptions, SegmentFrames, Trajectories, TwoAxisOptions, fit_axis,
 };
@@ -170,22 +171,11 @@ impl Calib<'_> {
         t: &Trajectories,
         what: &str,
     ) -> Result<(Out, Vec<String>), Error> {
-        self.axis_with(joint, t, what, self.opts.method.axis(), true)
-    }
-
-    fn axis_with(
-        &self,
-        joint: JointId,
-        t: &Trajectories,
-        what: &str,
-        method: AxisMethod,
-        with_extras: bool,
-    ) -> Result<(Out, Vec<String>), Error> {
         let mut warnings = Vec::new();
         let parent = joint.parent();
         let key = (joint, what.to_string());
         let opts = AxisOptions {
-            method,
+            method: self.opts.method.axis(),
             es: self.es(joint),
             start: self.starts.and_then(|s| s.get(&key).copied()),
             ..AxisOptions::default()
@@ -222,16 +212,17 @@ impl Calib<'_> {
         if let Ok(mut r) = self.record.lock() {
             r.insert(key, (fit.point, fit.direction));
         }
-        let extras =
-            (with_extras && !self.replicate).then(|| self.axis_extras(joint, t, &fit, what));
+        let extras = (!self.replicate).then(|| self.axis_extras(joint, t, &fit, what));
         Ok((Out::Axis(fit, extras), warnings))
     }
 
     /// Fits a hinge with its axis held parallel to `d` (the parent's frame), and
     /// gives its diagnostics on the markers as they are: the
     /// child's samples `t`, in the parent's frame, are projected onto the plane
-    /// normal to that direction, so that the fit has only the point to find
-    /// (by the geometric fit, whatever the method).
+    /// normal to that direction, so that the fit has only the point to find:
+    /// the centre of concentric circles in that plane, by the geometric cost
+    /// with the direction held ([`handkin_fit::axis::fit_axis_held`]),
+    /// whatever the method.
     fn refit_parallel(
         &self,
         joint: JointId,
@@ -262,8 +253,31 @@ impl Calib<'_> {
         // plane, for which the geometric fit is the least-squares answer; the
         // closed form and ESM are axis fits (direction and point) and gain
         // nothing here (ESM's point came out 2x worse on one-marker arcs).
-        let (out, w) = self.axis_with(joint, &flat, what, AxisMethod::Geometric, false)?;
-        let mut fit = out.axis(&mut Vec::new());
+        let key = (joint, what.to_string());
+        let opts = AxisOptions {
+            method: AxisMethod::Geometric,
+            start: self.starts.and_then(|s| s.get(&key).copied()),
+            ..AxisOptions::default()
+        };
+        let mut fit = fit_axis_held(&flat, d, &opts).map_err(|e| {
+            Error::fit(
+                format!(
+                    "{}: {joint} {what} ({} in the frame of {})",
+                    self.source(),
+                    t.labels().join(","),
+                    joint.parent()
+                ),
+                e,
+            )
+        })?;
+        let w: Vec<String> = fit
+            .warnings
+            .iter()
+            .map(|w| format!("{joint} {what}: {w}"))
+            .collect();
+        if let Ok(mut r) = self.record.lock() {
+            r.insert(key, (fit.point, fit.direction));
+        }
         fit.direction = if fit.direction.dot(d) < 0.0 { -*d } else { *d };
         // The residuals, and the noise the gate reads from them, of the markers
         // as they are (their spread along the axis included), not of their projection.

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 
 use handkin_fit::{SegmentFrames, fit_rigid, track_segment};
 use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+use rayon::prelude::*;
 
 use crate::error::{Error, ErrorKind};
 use crate::model::{JointId, SegmentId};
@@ -65,53 +66,87 @@ impl Calib<'_> {
     }
 
     pub(super) fn track(&mut self) -> Result<(), Error> {
-        for seg in SegmentId::all() {
-            if min_markers(seg) < 3 {
-                continue;
-            }
-            let labels = self.protocol.labels(seg);
-            let t = self.select(seg)?;
-            let mut sf = track_segment(&t).map_err(|e| {
-                Error::fit(
-                    format!("{}: segment {seg} ({})", self.source(), labels.join(",")),
-                    e,
-                )
-            })?;
-            if seg == SegmentId::Forearm {
-                let mid = Point3::from((sf.reference[0].coords + sf.reference[1].coords) / 2.0);
-                sf = sf.with_origin(&mid);
-            }
-            if sf.lab_from_segment[0].is_none() {
-                return Err(Error::new(
-                    ErrorKind::Fit,
-                    format!(
-                        "{}: segment {seg} is not defined at frame 0, the reference pose: fewer than three of {} are present there",
-                        self.source(),
-                        labels.join(",")
-                    ),
-                ));
-            }
-            let undefined = sf.undefined_frames();
-            if undefined > 0 {
-                self.warnings.push(format!(
-                    "segment {seg}: undefined in {undefined} of {} frames (fewer than three markers); those frames are skipped",
-                    sf.lab_from_segment.len()
-                ));
-            }
-            let window = reference_window(t.samples(), segment_noise_sd(&sf), self.data.rate_hz);
-            let at_start: Vec<Option<Point3<f64>>> = t
-                .samples()
-                .iter()
-                .map(|m| smoothed_at_start(m, window))
-                .collect();
-            if let Some(p) = fit_rigid(&sf.reference, &at_start) {
+        // Each segment on its own, in parallel; gathered in the fixed order, so
+        // that the first error and the warnings do not depend on the threads.
+        let segments: Vec<SegmentId> = SegmentId::all()
+            .into_iter()
+            .filter(|s| min_markers(*s) >= 3)
+            .collect();
+        let this = &*self;
+        let tracked: Vec<Result<Tracked, Error>> = segments
+            .par_iter()
+            .map(|seg| this.track_one(*seg))
+            .collect();
+        for (seg, r) in segments.into_iter().zip(tracked) {
+            let Tracked {
+                frames,
+                window,
+                pose0,
+                warning,
+            } = r?;
+            self.warnings.extend(warning);
+            if let Some(p) = pose0 {
                 self.pose0.insert(seg, p);
             }
             self.windows.insert(seg, window);
-            self.frames.insert(seg, sf);
+            self.frames.insert(seg, frames);
         }
         Ok(())
     }
+
+    /// One segment's technical frames, reference window and reference pose.
+    fn track_one(&self, seg: SegmentId) -> Result<Tracked, Error> {
+        let labels = self.protocol.labels(seg);
+        let t = self.select(seg)?;
+        let mut sf = track_segment(&t).map_err(|e| {
+            Error::fit(
+                format!("{}: segment {seg} ({})", self.source(), labels.join(",")),
+                e,
+            )
+        })?;
+        if seg == SegmentId::Forearm {
+            let mid = Point3::from((sf.reference[0].coords + sf.reference[1].coords) / 2.0);
+            sf = sf.with_origin(&mid);
+        }
+        if sf.lab_from_segment[0].is_none() {
+            return Err(Error::new(
+                ErrorKind::Fit,
+                format!(
+                    "{}: segment {seg} is not defined at frame 0, the reference pose: fewer than three of {} are present there",
+                    self.source(),
+                    labels.join(",")
+                ),
+            ));
+        }
+        let undefined = sf.undefined_frames();
+        let warning = (undefined > 0).then(|| {
+            format!(
+                "segment {seg}: undefined in {undefined} of {} frames (fewer than three markers); those frames are skipped",
+                sf.lab_from_segment.len()
+            )
+        });
+        let window = reference_window(t.samples(), segment_noise_sd(&sf), self.data.rate_hz);
+        let at_start: Vec<Option<Point3<f64>>> = t
+            .samples()
+            .iter()
+            .map(|m| smoothed_at_start(m, window))
+            .collect();
+        let pose0 = fit_rigid(&sf.reference, &at_start);
+        Ok(Tracked {
+            frames: sf,
+            window,
+            pose0,
+            warning,
+        })
+    }
+}
+
+/// What [`Calib::track_one`] gives for one segment.
+struct Tracked {
+    frames: SegmentFrames,
+    window: usize,
+    pose0: Option<nalgebra::Isometry3<f64>>,
+    warning: Option<String>,
 }
 
 /// The child's rotation relative to the parent, `parent_from_child`, in every
