@@ -21,9 +21,12 @@ pub struct CalibrateArgs {
     /// The marker protocol (TOML); default: the paper's 42 markers (`handkin protocol --print-default`).
     #[arg(long)]
     pub protocol: Option<PathBuf>,
-    /// The estimator for every joint: esm, cfs or geometric.
-    #[arg(long, default_value = "esm")]
-    pub method: CalMethod,
+    /// The estimator: esm, cfs or geometric (the hierarchical calibration,
+    /// joint by joint), or chain (the whole hand as one kinematic chain).
+    /// Default: esm, or chain when the protocol gives a segment fewer markers
+    /// than a technical frame needs or leaves a digit or the forearm out.
+    #[arg(long)]
+    pub method: Option<CalMethod>,
     /// Override the protocol's side: right or left.
     #[arg(long)]
     pub side: Option<String>,
@@ -119,6 +122,13 @@ pub fn load_protocol(path: &Option<PathBuf>, side: &Option<String>) -> anyhow::R
 /// Runs `handkin calibrate`.
 pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
     let protocol = load_protocol(&a.protocol, &a.side)?;
+    let method = a
+        .method
+        .unwrap_or(if protocol.hierarchical_faults().is_empty() {
+            CalMethod::Esm
+        } else {
+            CalMethod::Chain
+        });
     if let Some(out) = &a.out
         && same_file(out, &a.file)
     {
@@ -145,7 +155,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         }
     }
     let opts = CalibrationOptions {
-        method: a.method,
+        method,
         seed: a.seed,
         bootstrap: a.bootstrap,
         targets: Targets {
@@ -171,7 +181,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
                 Some(p) => format!("{} ({})", protocol.name, p.display()),
                 None => format!("{} (built-in)", protocol.name),
             },
-            method: a.method.name().to_string(),
+            method: method.name().to_string(),
             seed: a.seed,
             bootstrap: a.bootstrap,
             handkin_version: env!("CARGO_PKG_VERSION").to_string(),

@@ -304,6 +304,413 @@ fn hierarchical_start(
     Ok((ChainModel { segments }, pose0, hm.warnings))
 }
 
+/// A fit failure of the functional start, named by joint.
+fn start_error(source: &str, joint: JointId, e: handkin_fit::FitError) -> Error {
+    Error::fit(
+        format!("{source}: {joint} (the chain's functional start)"),
+        e,
+    )
+}
+
+/// The chain from the markers alone, for marker sets the hierarchical
+/// calibration cannot serve. Segment by segment from the root, each joint is
+/// fitted to its child's markers expressed in its parent's coordinates (the
+/// parent's pose in every frame comes from inverse kinematics of the chain
+/// built so far): a sphere fit for a two-axis or ball joint's centre, with
+/// its flexion axis across the markers' main direction of motion on the
+/// sphere and its abduction axis along it; a circle fit for a hinge. Then
+/// every axis is oriented as the hierarchical calibration orients it, and
+/// the frames' states are fitted again. Returns the model and the states
+/// of the frames given.
+fn functional_start(
+    observed: &[Vec<Option<Point3<f64>>>],
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+    nodes: &mut [Node],
+    source: &str,
+) -> Result<(ChainModel, Vec<ChainPose>), Error> {
+    use handkin_fit::{
+        AxisMethod, AxisOptions, CenterMethod, CenterOptions, Trajectories, fit_axis, fit_center,
+        track_segment,
+    };
+    let n_frames = observed.first().map_or(0, Vec::len);
+    let mut first = Vec::with_capacity(nodes.len());
+    let mut m = 0;
+    for n in nodes.iter() {
+        first.push(m);
+        m += n.labels.len();
+    }
+    let counts: Vec<usize> = nodes.iter().map(|n| n.labels.len()).collect();
+    let markers_of = |i: usize| &observed[first[i]..first[i] + counts[i]];
+    let mut first_is_flexion = vec![true; nodes.len()];
+    let root_t = Trajectories::unlabelled(markers_of(0).to_vec())
+        .map_err(|e| Error::fit(format!("{source}: {} (the chain's root)", nodes[0].seg), e))?;
+    let root = track_segment(&root_t)
+        .map_err(|e| Error::fit(format!("{source}: {} (the chain's root)", nodes[0].seg), e))?;
+    let Some(root0) = root.lab_from_segment[0] else {
+        return Err(request(format!(
+            "{source}: the chain's root {} has fewer than 3 of its markers at frame 0",
+            nodes[0].seg
+        )));
+    };
+    let mut model = ChainModel {
+        segments: vec![ChainSegment {
+            parent: None,
+            joint: None,
+            markers: root.reference.clone(),
+        }],
+    };
+    let mut last = root0;
+    let mut poses: Vec<ChainPose> = root
+        .lab_from_segment
+        .iter()
+        .map(|p| {
+            if let Some(p) = p {
+                last = *p;
+            }
+            ChainPose {
+                root: last,
+                joints: vec![JointAngles::default(); nodes.len()],
+            }
+        })
+        .collect();
+    for i in 1..nodes.len() {
+        let (Some(joint), Some(parent)) = (nodes[i].joint, nodes[i].parent) else {
+            continue;
+        };
+        // The child's markers in the parent's coordinates, frame by frame.
+        let local: Vec<Vec<Option<Point3<f64>>>> = markers_of(i)
+            .iter()
+            .map(|track| {
+                (0..n_frames)
+                    .map(|f| {
+                        let at = chain_segment_poses(&model, &truncated(&poses[f], i))[parent];
+                        track[f].map(|x| at.inverse_transform_point(&x))
+                    })
+                    .collect()
+            })
+            .collect();
+        let t =
+            Trajectories::unlabelled(local.clone()).map_err(|e| start_error(source, joint, e))?;
+        let k = kind(joint, protocol, opts);
+        let cj = match k {
+            JointKind::Hinge | JointKind::ParallelHinge => {
+                let held = (k == JointKind::ParallelHinge)
+                    .then(|| {
+                        model.segments[parent]
+                            .joint
+                            .as_ref()
+                            .map(|j| j.first_axis())
+                    })
+                    .flatten();
+                let axis = match held {
+                    Some(d) => handkin_fit::axis::fit_axis_held(
+                        &t,
+                        &d,
+                        &AxisOptions::with_method(AxisMethod::Geometric),
+                    ),
+                    None => fit_axis(&t, &AxisOptions::with_method(AxisMethod::Geometric)),
+                }
+                .map_err(|e| start_error(source, joint, e))?;
+                let u = axis.direction;
+                let foot = axis.point.coords - u.into_inner() * axis.point.coords.dot(&u);
+                if k == JointKind::ParallelHinge {
+                    ChainJoint::parallel_hinge(Point3::from(foot))
+                } else {
+                    ChainJoint::hinge(Point3::from(foot), u)
+                }
+            }
+            JointKind::TwoAxis { .. } | JointKind::Ball => {
+                let c = fit_center(&t, &CenterOptions::with_method(CenterMethod::Geometric))
+                    .map_err(|e| start_error(source, joint, e))?
+                    .center;
+                let (flexion, abduction) = motion_axes(&local, &c);
+                match k {
+                    JointKind::TwoAxis { free_beta, offset } => {
+                        // With two or more markers the child's rotations are
+                        // known through a ball joint, and the two-axis fit of
+                        // the hierarchical calibration gives both axes and
+                        // which is fixed in the parent; with one, the axes
+                        // come from the motion, abduction fixed in the parent
+                        // (the virtual hand's default convention).
+                        let fitted = (counts[i] >= 2)
+                            .then(|| {
+                                two_axis_from_rotations(
+                                    &model, observed, &poses, i, parent, c, &local, free_beta,
+                                )
+                            })
+                            .flatten();
+                        match fitted {
+                            Some((u, v)) => {
+                                first_is_flexion[i] =
+                                    u.dot(&flexion).abs() >= v.dot(&flexion).abs();
+                                ChainJoint::two_axis(c, u, v, free_beta, offset.then_some(0.0))
+                            }
+                            None => {
+                                first_is_flexion[i] = false;
+                                ChainJoint::two_axis(
+                                    c,
+                                    abduction,
+                                    flexion,
+                                    free_beta,
+                                    offset.then_some(0.0),
+                                )
+                            }
+                        }
+                    }
+                    _ => ChainJoint::ball(c),
+                }
+            }
+        };
+        let origin = cj.center.coords;
+        let markers = local
+            .iter()
+            .map(|track| {
+                let at = track.iter().flatten().next().copied().unwrap_or(cj.center);
+                Point3::from(at.coords - origin)
+            })
+            .collect();
+        model.segments.push(ChainSegment {
+            parent: Some(parent),
+            joint: Some(cj),
+            markers,
+        });
+        poses = refit_states(&model, observed, &poses, i + 1);
+    }
+    for (n, f) in nodes.iter_mut().zip(first_is_flexion) {
+        n.first_is_flexion = f;
+    }
+    orient(&mut model, &mut poses, nodes, protocol.side);
+    let poses = refit_states(&model, observed, &poses, nodes.len());
+    Ok((model, poses))
+}
+
+type Axis = Unit<Vector3<f64>>;
+
+/// A two-axis joint's axes (fixed in the parent, fixed in the child) from
+/// the child's rotations, found by inverse kinematics with the joint taken
+/// as a ball about `c`; `None` where the two-axis fit refuses them.
+#[allow(clippy::too_many_arguments)]
+fn two_axis_from_rotations(
+    model: &ChainModel,
+    observed: &[Vec<Option<Point3<f64>>>],
+    poses: &[ChainPose],
+    i: usize,
+    parent: usize,
+    c: Point3<f64>,
+    local: &[Vec<Option<Point3<f64>>>],
+    free_beta: bool,
+) -> Option<(Axis, Axis)> {
+    let mut with_ball = model.clone();
+    with_ball.segments.push(ChainSegment {
+        parent: Some(parent),
+        joint: Some(ChainJoint::ball(c)),
+        markers: local
+            .iter()
+            .map(|track| {
+                let at = track.iter().flatten().next().copied().unwrap_or(c);
+                Point3::from(at.coords - c.coords)
+            })
+            .collect(),
+    });
+    let states = refit_states(&with_ball, observed, poses, i + 1);
+    let rotations: Vec<Option<UnitQuaternion<f64>>> =
+        states.iter().map(|p| Some(p.joints[i].rotation)).collect();
+    let opts = handkin_fit::TwoAxisOptions {
+        beta: (!free_beta).then_some(std::f64::consts::FRAC_PI_2),
+        ..Default::default()
+    };
+    let fit = handkin_fit::fit_two_axis(&rotations, &opts).ok()?;
+    Some((fit.parent_axis, fit.child_axis))
+}
+
+/// A pose cut to the first `n` segments.
+fn truncated(pose: &ChainPose, n: usize) -> ChainPose {
+    ChainPose {
+        root: pose.root,
+        joints: pose.joints[..n.min(pose.joints.len())].to_vec(),
+    }
+}
+
+/// Every frame's state by inverse kinematics of the model's first `n`
+/// segments (the model holds exactly those), each frame started from its
+/// own previous state.
+fn refit_states(
+    model: &ChainModel,
+    observed: &[Vec<Option<Point3<f64>>>],
+    poses: &[ChainPose],
+    n: usize,
+) -> Vec<ChainPose> {
+    let n_markers: usize = model.segments.iter().map(|s| s.markers.len()).sum();
+    poses
+        .par_iter()
+        .enumerate()
+        .map(|(f, p)| {
+            let frame: Vec<Option<Point3<f64>>> =
+                observed[..n_markers].iter().map(|m| m[f]).collect();
+            let start = truncated(p, n);
+            let mut out = p.clone();
+            if let Ok((fitted, _)) = fit_chain_pose(model, &frame, &start, &IK) {
+                out.root = fitted.root;
+                out.joints[..n].copy_from_slice(&fitted.joints);
+            }
+            out
+        })
+        .collect()
+}
+
+/// A two-axis joint's axes from its child's markers' motion about the
+/// centre `c`: flexion across the main direction of motion on the sphere,
+/// abduction along it (both across the mean direction to the markers).
+fn motion_axes(
+    local: &[Vec<Option<Point3<f64>>>],
+    c: &Point3<f64>,
+) -> (Unit<Vector3<f64>>, Unit<Vector3<f64>>) {
+    let mut mean = Vector3::zeros();
+    let mut dirs: Vec<Vec<Vector3<f64>>> = Vec::new();
+    for track in local {
+        let d: Vec<Vector3<f64>> = track
+            .iter()
+            .flatten()
+            .filter_map(|p| (p - c).try_normalize(1e-9))
+            .collect();
+        mean += d.iter().sum::<Vector3<f64>>();
+        dirs.push(d);
+    }
+    let d = mean.try_normalize(1e-12).unwrap_or_else(Vector3::x);
+    let mut scatter = nalgebra::Matrix3::zeros();
+    for track in &dirs {
+        let n = track.len().max(1) as f64;
+        let m = track.iter().sum::<Vector3<f64>>() / n;
+        for x in track {
+            let t = (x - m) - d * d.dot(&(x - m));
+            scatter += t * t.transpose();
+        }
+    }
+    let eig = nalgebra::SymmetricEigen::new(scatter);
+    let k = eig.eigenvalues.imax();
+    let t1 = eig.eigenvectors.column(k).into_owned();
+    let t1 = (t1 - d * d.dot(&t1))
+        .try_normalize(1e-12)
+        .unwrap_or_else(|| d.cross(&Vector3::z()).normalize());
+    (Unit::new_normalize(d.cross(&t1)), Unit::new_normalize(t1))
+}
+
+/// Orients every axis as the hierarchical calibration does: positive
+/// flexion moves the distal part away from the dorsal side (where the
+/// markers are), and positive abduction is radial. A flipped axis flips its
+/// angle in every frame, so that no marker moves.
+fn orient(
+    model: &mut ChainModel,
+    poses: &mut [ChainPose],
+    nodes: &[Node],
+    side: crate::model::Side,
+) {
+    let lab = chain_segment_poses(model, &poses[0]);
+    let n = nodes.len();
+    let mut dorsal_of: Vec<Option<Vector3<f64>>> = vec![None; n];
+    for i in 1..n {
+        let Some(parent) = nodes[i].parent else {
+            continue;
+        };
+        let Some(j) = model.segments[i].joint.clone() else {
+            continue;
+        };
+        let c = lab[parent] * j.center;
+        let markers: Vec<Vector3<f64>> = model.segments[i]
+            .markers
+            .iter()
+            .map(|m| (lab[i] * m).coords)
+            .collect();
+        let marker_mean = markers.iter().sum::<Vector3<f64>>() / markers.len().max(1) as f64;
+        let next = (i + 1..n).find(|&k| nodes[k].parent == Some(i));
+        let distal = match next {
+            Some(k) => {
+                (lab[i]
+                    * model.segments[k]
+                        .joint
+                        .as_ref()
+                        .map_or(Point3::origin(), |jk| jk.center))
+                .coords
+                    - c.coords
+            }
+            None => marker_mean - c.coords,
+        };
+        let distal = distal.try_normalize(1e-9).unwrap_or_else(Vector3::x);
+        let off = marker_mean - c.coords;
+        let across = off - distal * distal.dot(&off);
+        let dorsal = if across.norm() > 1.0 {
+            Some(across.normalize())
+        } else {
+            dorsal_of[parent]
+        };
+        dorsal_of[i] = dorsal;
+        let parent_rot = lab[parent].rotation;
+        let flips = match j.kind {
+            JointKind::Hinge => {
+                let u = parent_rot * j.first_axis().into_inner();
+                let flip = dorsal.is_some_and(|dv| u.cross(&distal).dot(&dv) > 0.0);
+                if flip {
+                    let joint = ChainJoint::hinge(j.center, -j.first_axis());
+                    model.segments[i].joint = Some(joint);
+                }
+                [flip, false]
+            }
+            JointKind::TwoAxis { free_beta, offset } => {
+                let u = j.first_axis();
+                let r1 = UnitQuaternion::from_axis_angle(&u, poses[0].joints[i].angles[0]);
+                let v_now = parent_rot * (r1 * j.second_axis().into_inner());
+                let u_lab = parent_rot * u.into_inner();
+                let (flex, abd) = if nodes[i].first_is_flexion {
+                    (u_lab, v_now)
+                } else {
+                    (v_now, u_lab)
+                };
+                let flip_flex = dorsal.is_some_and(|dv| flex.cross(&distal).dot(&dv) > 0.0);
+                let flex = if flip_flex { -flex } else { flex };
+                let mut along = distal.cross(&flex);
+                if side == crate::model::Side::Left {
+                    along = -along;
+                }
+                let flip_abd = abd.dot(&along) < 0.0;
+                let (flip_u, flip_v) = if nodes[i].first_is_flexion {
+                    (flip_flex, flip_abd)
+                } else {
+                    (flip_abd, flip_flex)
+                };
+                if flip_u || flip_v {
+                    let su = if flip_u { -1.0 } else { 1.0 };
+                    let sv = if flip_v { -1.0 } else { 1.0 };
+                    let uu = Unit::new_unchecked(u.into_inner() * su);
+                    let vv = Unit::new_unchecked(j.second_axis().into_inner() * sv);
+                    let mut joint = ChainJoint::two_axis(
+                        j.center,
+                        uu,
+                        vv,
+                        free_beta,
+                        offset.then_some(j.offset),
+                    );
+                    joint.beta = if free_beta {
+                        uu.dot(&vv).clamp(-1.0, 1.0).acos()
+                    } else {
+                        j.beta
+                    };
+                    model.segments[i].joint = Some(joint);
+                }
+                [flip_u, flip_v]
+            }
+            _ => [false, false],
+        };
+        for p in poses.iter_mut() {
+            for (a, flip) in flips.iter().enumerate() {
+                if *flip {
+                    p.joints[i].angles[a] = -p.joints[i].angles[a];
+                }
+            }
+        }
+    }
+}
+
 /// Each chain marker's trajectory, in the chain's order.
 fn observations(data: &MarkerData, nodes: &[Node]) -> Result<Vec<Vec<Option<Point3<f64>>>>, Error> {
     let mut out = Vec::new();
@@ -398,7 +805,6 @@ pub(super) fn calibrate_chain(
             handkin_fit::MIN_FRAMES
         )));
     }
-    let (start, pose0, mut warnings) = hierarchical_start(data, protocol, opts, &mut nodes)?;
     let n_frames = data.n_frames();
     // Coarse to fine: the model first from every `stride`-th frame, each
     // started by inverse kinematics from the frame before; then every frame,
@@ -408,7 +814,23 @@ pub(super) fn calibrate_chain(
         .iter()
         .map(|m| m.iter().step_by(stride).copied().collect())
         .collect();
-    let coarse_start = start_poses(&start, &coarse, &pose0, &IK);
+    let hierarchical = protocol.hierarchical_faults().is_empty();
+    let mut warnings: Vec<String> = data
+        .warnings
+        .iter()
+        .map(|w| format!("{source}: {w}"))
+        .collect();
+    let (start, coarse_start) = if hierarchical {
+        let (start, pose0, w) = hierarchical_start(data, protocol, opts, &mut nodes)?;
+        warnings = w;
+        let poses = start_poses(&start, &coarse, &pose0, &IK);
+        (start, poses)
+    } else {
+        for (j, why) in protocol.skipped_joints() {
+            warnings.push(format!("{source}: {j} is not calibrated: {why}"));
+        }
+        functional_start(&coarse, protocol, opts, &mut nodes, &source)?
+    };
     let huber = (2.5 * median(residual_norms(&start, &coarse_start, &coarse))).max(HUBER_MIN_MM);
     let robust = ChainOptions {
         huber_mm: Some(huber),
@@ -465,6 +887,11 @@ fn model_file(
     let model = &fit.model;
     let pose0 = &fit.poses[0];
     let lab = chain_segment_poses(model, pose0);
+    let start_name = if protocol.hierarchical_faults().is_empty() {
+        "hierarchical"
+    } else {
+        "functional"
+    };
     // Each segment's first marker index in the chain's order.
     let mut first = Vec::with_capacity(nodes.len());
     let mut m = 0;
@@ -634,7 +1061,7 @@ fn model_file(
                 ChainStop::MaxIterations => "iteration limit",
             }
             .to_string(),
-            start: "hierarchical".to_string(),
+            start: start_name.to_string(),
         }),
     };
     Calibration {

@@ -1,0 +1,173 @@
+//! The whole-chain calibration (`CalMethod::Chain`, issue 13) on marker sets
+//! the hierarchical calibration cannot serve: two markers on each proximal
+//! and middle phalanx and on the thumb's metacarpal, one on each nail (the
+//! OptiTrack layout of the issue), and a hand without its thumb. The trials
+//! are the coupled motion of the two-axis issue, every DoF moving at once.
+//!
+//! Sparse segments have no technical frame to place a model by, so these
+//! tests compare the model's lab values at the reference frame with the
+//! truth's: that adds the reference frame's own noise, which the limits of
+//! the issue-12 table (what a plain least-squares fit reaches) absorb.
+
+use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
+use handkin::model::{JointId, ModelJson, Side};
+use handkin::protocol::{DEFAULT_TOML, Protocol};
+use handkin::virtual_hand::{HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use nalgebra::Vector3;
+
+/// Two markers on every proximal and middle phalanx and on the thumb's
+/// metacarpal and proximal phalanx; one on each distal phalanx: 32 markers.
+fn sparse_toml() -> String {
+    let mut toml = DEFAULT_TOML.to_string();
+    for d in 1..=5 {
+        for seg in ["PP", "MC", "MP"] {
+            toml = toml.replace(&format!(", \"D{d}_{seg}3\""), "");
+        }
+    }
+    toml
+}
+
+fn trial(noise: f64, seed: u64) -> SimTrial {
+    let opts = SimOptions {
+        noise_mm: noise,
+        artifact_mm: noise,
+        seed: 1000 + seed,
+        motion: HandMotion::coupled(seed),
+        ..SimOptions::default()
+    };
+    simulate(
+        &VirtualHand::adult_male_right(),
+        &opts,
+        &Protocol::paper42(Side::Right),
+    )
+    .unwrap()
+}
+
+fn chain() -> CalibrationOptions {
+    CalibrationOptions {
+        method: CalMethod::Chain,
+        ..CalibrationOptions::default()
+    }
+}
+
+fn angle_deg(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    let (a, b) = (Vector3::from(*a).normalize(), Vector3::from(*b).normalize());
+    a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Each joint's centre error (mm; for a hinge, off its true axis, since
+/// where along the axis its centre lies is a convention) and worst axis
+/// error (deg), lab values at the reference frame against the truth's.
+fn lab_errors(model: &ModelJson, truth: &ModelJson) -> Vec<(JointId, f64, f64)> {
+    let mut out = Vec::new();
+    for (id, j) in &model.joints {
+        let t = &truth.joints[id];
+        let joint = JointId::from_id(id).unwrap();
+        let d = Vector3::from(j.center) - Vector3::from(t.center);
+        let f = Vector3::from(t.axes.flexion).normalize();
+        let centre = if joint.dof() == 1 {
+            (d - f * f.dot(&d)).norm()
+        } else {
+            d.norm()
+        };
+        let mut axis = angle_deg(&j.axes.flexion, &t.axes.flexion);
+        if let (Some(a), Some(b)) = (j.axes.abduction, t.axes.abduction) {
+            axis = axis.max(angle_deg(&a, &b));
+        }
+        out.push((joint, centre, axis));
+    }
+    out
+}
+
+/// The issue-12 limits (centre mm, axis deg): what a plain least-squares
+/// calibration reaches on an independent virtual hand.
+fn limits(j: JointId) -> (f64, f64) {
+    match j {
+        JointId::Wrist => (1.0, 2.0),
+        JointId::ThumbTm => (1.5, 3.0),
+        JointId::ThumbMcp => (1.5, 1.5),
+        JointId::ThumbIp => (4.0, 5.0),
+        JointId::Mcp(_) => (2.0, 3.0),
+        JointId::Pip(_) => (2.5, 1.5),
+        JointId::Dip(_) => (3.0, 4.5),
+    }
+}
+
+#[test]
+fn the_sparse_protocol_is_refused_by_the_hierarchical_calibration_and_served_by_the_chain() {
+    let sim = trial(0.0, 0);
+    let sparse = Protocol::from_toml(&sparse_toml(), "sparse.toml").unwrap();
+    assert_eq!(sparse.all_labels().len(), 32);
+    let e = calibrate(&sim.markers, &sparse, &CalibrationOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("--method chain"), "{e}");
+    // Noise-free: exact for every joint (the issue's 0.05 mm and 0.2 deg).
+    let model = calibrate(&sim.markers, &sparse, &chain()).unwrap();
+    assert_eq!(model.method, "chain");
+    let info = model.chain.as_ref().unwrap();
+    assert_eq!(info.start, "functional");
+    assert!(info.rms_mm < 1e-3, "rms {}", info.rms_mm);
+    let errors = lab_errors(&model, &sim.truth);
+    assert_eq!(errors.len(), 16);
+    for (j, c, a) in errors {
+        assert!(c < 0.05 && a < 0.2, "{j}: {c} mm, {a} deg");
+    }
+}
+
+#[test]
+fn at_the_papers_settings_a_sparse_hand_stays_within_a_plain_fits_limits() {
+    let sparse = Protocol::from_toml(&sparse_toml(), "sparse.toml").unwrap();
+    for seed in 0..2 {
+        let sim = trial(1.0, seed);
+        let model = calibrate(&sim.markers, &sparse, &chain()).unwrap();
+        for (j, c, a) in lab_errors(&model, &sim.truth) {
+            let (c_max, a_max) = limits(j);
+            assert!(
+                c <= c_max && a <= a_max,
+                "seed {seed} {j}: {c:.2} mm, {a:.2} deg (limits {c_max} mm, {a_max} deg)"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_hand_without_its_thumb_calibrates_and_names_the_joints_it_skips() {
+    let sim = trial(0.0, 1);
+    let mut toml = sparse_toml();
+    for seg in ["thumb_mc", "thumb_pp", "thumb_dp"] {
+        let start = toml.find(&format!("\n{seg} = ")).unwrap();
+        let end = toml[start + 1..].find('\n').unwrap() + start + 1;
+        toml.replace_range(start..end, "");
+    }
+    let p = Protocol::from_toml(&toml, "no-thumb.toml").unwrap();
+    let model = calibrate(&sim.markers, &p, &chain()).unwrap();
+    assert_eq!(model.joints.len(), 13);
+    assert!(!model.joints.contains_key("thumb_tm"));
+    assert!(
+        model.warnings.iter().any(|w| w.contains("thumb_tm")),
+        "{:?}",
+        model.warnings
+    );
+    for (j, c, a) in lab_errors(&model, &sim.truth) {
+        assert!(c < 0.05 && a < 0.2, "{j}: {c} mm, {a} deg");
+    }
+}
+
+#[test]
+fn a_ghost_sample_does_not_pull_the_chain() {
+    // One sample of one marker 100 mm away (issue 14's ghost): Huber's loss
+    // keeps it from moving the model, and the fit says it down-weighted it.
+    let sim = trial(1.0, 3);
+    let sparse = Protocol::from_toml(&sparse_toml(), "sparse.toml").unwrap();
+    let clean = calibrate(&sim.markers, &sparse, &chain()).unwrap();
+    let mut ghost = sim.markers.clone();
+    let k = ghost.marker_index("D2_MP1").unwrap();
+    let p = ghost.points[k][700].unwrap();
+    ghost.points[k][700] = Some(p + Vector3::new(100.0, 0.0, 0.0));
+    let pulled = calibrate(&ghost, &sparse, &chain()).unwrap();
+    for id in ["index_mcp", "index_pip", "index_dip"] {
+        let d = Vector3::from(pulled.joints[id].center) - Vector3::from(clean.joints[id].center);
+        assert!(d.norm() < 0.1, "{id} moved {:.3} mm", d.norm());
+    }
+    assert!(pulled.chain.as_ref().unwrap().outliers >= 1);
+    assert!(pulled.warnings.iter().any(|w| w.contains("down-weighted")));
+}
