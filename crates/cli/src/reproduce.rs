@@ -1,7 +1,9 @@
 //! `handkin reproduce`: the paper's single-joint validation (Fig. 7, Fig. 8,
 //! Table 1), its whole-hand validation (Table 2) and its reliability result
 //! (Fig. 9) by Monte Carlo simulation, with the paper's numbers beside ours;
-//! and, in the report, the repeatability machinery on a real trial.
+//! and, in the report, the repeatability machinery on a real trial. `reproduce
+//! chain` compares the whole-chain fit with the hierarchical calibration per
+//! joint class (issue 13; `reproduce/chain.rs`).
 //!
 //! The machinery is [`handkin::experiments`] (and its `table2` and `fig9`
 //! modules); this module chooses the
@@ -25,17 +27,22 @@ use handkin::experiments::{
 use handkin::model::{Finger, JointId};
 use handkin::sim::{ArtifactDirection, NoiseModel};
 
+mod chain;
 mod fig9;
 
 /// Arguments of `handkin reproduce`.
 #[derive(Debug, clap::Args)]
 pub struct ReproduceArgs {
     /// Which experiment: fig7, fig8, table1, table2 (the whole-hand
-    /// calibration), fig9 (repeatability over trials of one virtual subject)
-    /// or all (the five).
-    #[arg(value_parser = ["fig7", "fig8", "table1", "table2", "fig9", "all"])]
+    /// calibration), fig9 (repeatability over trials of one virtual subject),
+    /// all (the five), or chain (the whole-chain fit against the
+    /// hierarchical calibration per joint class, on the coupled motion; not
+    /// part of all, whose report copies its section from the output
+    /// directory).
+    #[arg(value_parser = ["fig7", "fig8", "table1", "table2", "fig9", "all", "chain"])]
     pub which: String,
-    /// Random trials per condition (for table2 and fig9: simulated whole-hand trials).
+    /// Random trials per condition (for table2 and fig9: simulated whole-hand
+    /// trials; for chain: trials of the adult male hand, conventions alternating).
     #[arg(long, default_value_t = DEFAULT_TRIALS)]
     pub trials: usize,
     /// Base seed; every trial's seed is derived from it, the experiment, the condition and the trial index.
@@ -56,11 +63,19 @@ pub struct ReproduceArgs {
     /// Sampling rate of table2's and fig9's simulated trials, Hz (the paper: 100; lower is faster).
     #[arg(long, default_value_t = 100.0)]
     pub rate: f64,
+    /// For chain: trials of varied subjects (`VirtualHand::subject`) after the adult male hand's.
+    #[arg(long, default_value_t = 3)]
+    pub subjects: usize,
+    /// For chain: the seed of its first trial (motion, noise seed 1000 + seed, hand);
+    /// trial k has this + k, as the coupled-motion tests number theirs.
+    #[arg(long, default_value_t = 0)]
+    pub first_seed: u64,
     /// Worker threads (default: the available parallelism).
     #[arg(long)]
     pub threads: Option<usize>,
     /// Also run the sensitivity studies (noise model, artefact direction,
     /// marker layout) and write a Markdown report of everything to this file.
+    /// For chain: put its section into this file in place, keeping the rest.
     #[arg(long)]
     pub report: Option<PathBuf>,
     /// With `all --report`: the real trial whose hip centre the report's
@@ -91,6 +106,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             "all" => (Experiment::ALL.to_vec(), true, true),
             "table2" => (Vec::new(), true, false),
             "fig9" => (Vec::new(), false, true),
+            "chain" => (Vec::new(), false, false),
             w => (vec![w.parse().map_err(anyhow::Error::msg)?], false, false),
         };
     if with_fig9 && args.trials < 2 {
@@ -119,6 +135,9 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         .context("cannot start the worker threads")?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output directory {}", args.out.display()))?;
+    if args.which == "chain" {
+        return chain::run(args, &pool, threads);
+    }
 
     let studies: Vec<Study> = experiments
         .iter()
@@ -246,10 +265,12 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             None
         };
         let coverage = (args.which == "all").then(|| coverage_section(&args.out));
+        let chain = (args.which == "all").then(|| chain::report_section(&args.out));
         let extra = Extra {
             fig9: f9.as_ref().map(|(r, t)| (r, *t)),
             real: real.as_deref(),
             coverage: coverage.as_deref(),
+            chain: chain.as_deref(),
         };
         let text = report(&ctx, &results, &variants, &vresults, t2ctx.as_ref(), &extra);
         write_atomic(path, text.as_bytes())?;
@@ -1657,6 +1678,9 @@ fn report(
     if let Some(coverage) = extra.coverage {
         let _ = write!(s, "{coverage}");
     }
+    if let Some(chain) = extra.chain {
+        let _ = write!(s, "{chain}");
+    }
 
     let _ = writeln!(s, "## Sensitivity to the choices\n");
     let _ = writeln!(
@@ -2041,11 +2065,13 @@ fn choice_prose(choice: &str) -> &'static str {
     }
 }
 
-/// Fig. 9 and the real-data section, for the report.
+/// Fig. 9, the real-data, coverage and whole-chain sections, for the report.
 struct Extra<'a> {
     fig9: Option<(&'a Fig9Result, Duration)>,
     real: Option<&'a str>,
     coverage: Option<&'a str>,
+    /// The whole-chain comparison's section, copied from `reproduce chain`'s file.
+    chain: Option<&'a str>,
 }
 
 /// The line that ends a whole-hand run (Table 2, Fig. 9).

@@ -175,3 +175,65 @@ fn fig9_writes_its_csv_and_svg_beside_the_paper() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn chain_writes_its_section_and_csv_and_puts_the_section_into_a_report() {
+    let out = temp_dir("reproduce-chain");
+    let report = out.join("REPORT.md");
+    std::fs::write(
+        &report,
+        "# Report\n\n## Before\n\nkept\n\n## Sensitivity to the choices\n\nkept too\n",
+    )
+    .unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_handkin"))
+        .args([
+            "reproduce",
+            "chain",
+            "--trials",
+            "1",
+            "--subjects",
+            "0",
+            "--rate",
+            "20",
+            "--threads",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .expect("run handkin");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "exit {:?}\nstdout:\n{stdout}\nstderr:\n{}",
+        run.status,
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("chain_vs_hierarchical.csv")).expect("csv");
+    let mut lines = csv.lines();
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("trial,hand,seed,convention,method,joint")
+    );
+    // 1 trial × 2 methods × 16 joints.
+    assert_eq!(lines.count(), 32, "{csv}");
+    let md = std::fs::read_to_string(out.join("chain_vs_hierarchical.md")).expect("md");
+    let heading = "## Whole-chain fit against the hierarchical calibration";
+    assert!(md.starts_with(heading), "{md}");
+    assert!(
+        md.contains("| finger MCP |") && md.contains("The issue's bar"),
+        "{md}"
+    );
+    // In the report: before the sensitivity runs, the rest kept.
+    let text = std::fs::read_to_string(&report).unwrap();
+    let (at, sens) = (
+        text.find(heading).expect("section in the report"),
+        text.find("## Sensitivity to the choices").unwrap(),
+    );
+    assert!(text.contains("## Before\n\nkept\n") && text.contains("kept too") && at < sens);
+    let _ = std::fs::remove_dir_all(&out);
+}

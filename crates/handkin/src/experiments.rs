@@ -12,7 +12,9 @@
 //! The whole-hand experiment of the paper's Table 2 (every joint calibrated
 //! from simulated trials of the virtual hand) is in [`table2`]; its
 //! reliability experiment (Fig. 9: the repeatability of every joint over
-//! trials of one subject, with the accuracy beside it) in [`fig9`].
+//! trials of one subject, with the accuracy beside it) in [`fig9`]. The
+//! whole-chain fit against the hierarchical calibration, per joint class, on
+//! the coupled motion (issue 13), is in [`chain_compare`].
 //!
 //! Centre conditions are fitted with cfs, bcls, esm and geometric; axis
 //! conditions with cfs, esm and geometric. Every method fits the same noisy
@@ -817,6 +819,7 @@ fn number(v: f64) -> String {
     format!("{v:.decimals$}")
 }
 
+pub mod chain_compare;
 pub mod fig9;
 
 pub mod table2 {
