@@ -1,5 +1,6 @@
 //! Frames per second of `handkin angles`: every joint of a 1500-frame trial,
-//! the segments' pose fitting included (issue 6 asks for 10,000 or more).
+//! the segments' pose fitting included (issue 6 asks for 10,000 or more);
+//! and through a chain model, by inverse kinematics (issue 13 asks for 5000).
 //!
 //! Run with `cargo bench -p handkin-bench --bench angles`. The trial is the
 //! virtual hand's standard motion at 100 Hz with the paper's noise, measured
@@ -11,6 +12,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use handkin::angles::{Measurer, measure};
+use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use handkin::model::Side;
 use handkin::protocol::Protocol;
 use handkin::virtual_hand::{SimOptions, VirtualHand, simulate};
@@ -67,5 +69,25 @@ fn main() {
         "  with the model's label look-up each time: median {:.2} ms, {:.0} frames/s",
         t_all.as_secs_f64() * 1e3,
         fps(t_all)
+    );
+    // A chain model (`calibrate --method chain`) is measured by inverse
+    // kinematics per frame, warm-started (issue 13 asks for 5000 or more).
+    let chain_opts = CalibrationOptions {
+        method: CalMethod::Chain,
+        ..CalibrationOptions::default()
+    };
+    let chain = calibrate(&sim.markers, &Protocol::paper42(Side::Right), &chain_opts)
+        .expect("the chain calibrates");
+    let m = Measurer::new(&chain, &sim.markers).expect("the chain model fits its trial");
+    let (t, reps) = median(
+        || {
+            black_box(m.measure(black_box(&sim.markers)));
+        },
+        budget,
+    );
+    println!(
+        "angles through the calibrated chain (inverse kinematics), {n} frames: median {:.2} ms ({reps} reps), {:.0} frames/s",
+        t.as_secs_f64() * 1e3,
+        fps(t)
     );
 }

@@ -29,7 +29,10 @@ CSV columns: frame (0-based), time (s from the first frame), then
 <joint>.flexion for every joint and <joint>.abduction for the 2-DoF joints
 (wrist, thumb_tm, *_mcp of the fingers). An empty cell is a missing angle
 (a segment with fewer than three markers, or a missing fingertip marker),
-never zero. See GUIDE.md, \"Joint angles\".";
+never zero. A model from `calibrate --method chain` is measured through its
+chain by inverse kinematics, so one or two markers on a segment suffice;
+there a joint is empty only where no marker on its segment or beyond is seen.
+See GUIDE.md, \"Joint angles\".";
 
 /// Arguments of `handkin angles`.
 #[derive(Debug, clap::Args)]

@@ -132,3 +132,67 @@ fn a_model_that_does_not_fit_the_file_is_an_error() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("hand.json"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_chain_model_is_measured_through_its_chain() {
+    let dir = temp_dir("wholechain");
+    let d = dir.to_string_lossy().into_owned();
+    ok(&handkin(&[
+        "simulate", "--out", &d, "--rate", "20", "--motion", "coupled", "--seed", "5",
+    ]));
+    let trc = dir.join("trial.trc").to_string_lossy().into_owned();
+    let model = dir.join("hand.json").to_string_lossy().into_owned();
+    let out = dir.join("angles_measured.csv");
+    let out_s = out.to_string_lossy().into_owned();
+    ok(&handkin(&[
+        "calibrate",
+        &trc,
+        "--method",
+        "chain",
+        "--out",
+        &model,
+    ]));
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert!(written["chain"]["segments"].is_array(), "a chain model");
+    let stdout = ok(&handkin(&[
+        "angles", &trc, "--model", &model, "--out", &out_s,
+    ]));
+    assert!(stdout.contains("model chain"), "{stdout}");
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let truth = std::fs::read_to_string(dir.join("angles.csv")).unwrap();
+    // The same columns as the truth's, and a value in every cell.
+    assert_eq!(csv.lines().next(), truth.lines().next());
+    assert_eq!(csv.lines().count(), 1 + 300);
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for (row, t) in csv.lines().skip(1).zip(truth.lines().skip(1)) {
+        let cells: Vec<&str> = row.split(',').collect();
+        let want: Vec<&str> = t.split(',').collect();
+        assert_eq!(cells.len(), header.len());
+        for (c, (v, w)) in cells.iter().zip(&want).enumerate().skip(2) {
+            let v: f64 = v.parse().unwrap_or_else(|_| panic!("{}: {v:?}", header[c]));
+            let w: f64 = w.parse().unwrap();
+            // The one-marker DIPs' calibration errors over their flexion
+            // bound them; every other angle stays far closer.
+            assert!((v - w).abs() < 25.0, "{} in {row}", header[c]);
+        }
+    }
+    // The DIP (one marker on its phalanx) follows the truth.
+    let col = header
+        .iter()
+        .position(|h| *h == "index_dip.flexion")
+        .unwrap();
+    let rms = (csv
+        .lines()
+        .skip(1)
+        .zip(truth.lines().skip(1))
+        .map(|(a, b)| {
+            let a: f64 = a.split(',').nth(col).unwrap().parse().unwrap();
+            let b: f64 = b.split(',').nth(col).unwrap().parse().unwrap();
+            (a - b).powi(2)
+        })
+        .sum::<f64>()
+        / 300.0)
+        .sqrt();
+    assert!(rms < 7.0, "index DIP RMS {rms:.2} deg");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -58,6 +58,15 @@
 //! little fingers), and palmar abduction of the thumb at its TM, on both
 //! hands.
 //!
+//! # Chain models
+//! A model written by `calibrate --method chain` carries the whole
+//! kinematic chain (`chain`). It is measured through that chain instead, by
+//! inverse kinematics per frame warm-started from the frame before
+//! ([`crate::chain_angles`]), so that segments with one or two markers get
+//! their angles too; the angles have the same meaning, signs and zero, and
+//! the same [`Angles`] result. Everything below describes models without a
+//! chain, whose measurement is unchanged.
+//!
 //! # Missing data
 //! A frame where a segment is undefined (fewer than three markers present) or
 //! a single marker is missing leaves the affected joints' angles `None`, never
@@ -71,6 +80,7 @@ use nalgebra::{
     Isometry3, Matrix3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3,
 };
 
+use crate::chain_angles::ChainMeasurer;
 use crate::error::{Error, ErrorKind};
 use crate::model::{FrameJson, JointId, ModelJson, SegmentId};
 use crate::pose::{SegmentPoses, Templates, poses_of, resolve};
@@ -128,7 +138,8 @@ pub struct Angles {
     pub rate_hz: f64,
     /// Number of frames.
     pub n_frames: usize,
-    /// One entry per joint, in [`JointId::all`] order.
+    /// One entry per joint, in [`JointId::all`] order (a chain model: per
+    /// joint of its chain, so a digit the protocol left out has none).
     pub joints: Vec<JointSeries>,
     /// Warnings, each once (a segment or marker missing in some frames, the file's own warnings).
     pub warnings: Vec<String>,
@@ -318,9 +329,14 @@ struct Prepared {
 }
 
 /// A model made ready to measure trials: its markers resolved against one trial's labels.
+///
+/// A model with a `chain` (`calibrate --method chain`) is measured through
+/// its chain by inverse kinematics ([`crate::chain_angles`]); any other
+/// from its segments' technical frames (the module docs).
 pub struct Measurer {
     templates: Templates,
     joints: Vec<Prepared>,
+    chain: Option<ChainMeasurer>,
 }
 
 impl Measurer {
@@ -329,9 +345,17 @@ impl Measurer {
     /// # Errors
     /// [`ErrorKind::UnknownMarker`] listing every model marker missing from
     /// the file; [`ErrorKind::Request`] when the model lacks a joint, a
-    /// segment's reference frame, or an axis.
+    /// segment's reference frame, or an axis, or (a chain model) as
+    /// [`crate::chain_angles::chain_model`].
     pub fn new(model: &ModelJson, data: &MarkerData) -> Result<Self, Error> {
         let templates = resolve(model, data)?;
+        if let Some(chain) = ChainMeasurer::new(model, data)? {
+            return Ok(Self {
+                templates,
+                joints: Vec::new(),
+                chain: Some(chain),
+            });
+        }
         let request = |m: String| Error::new(ErrorKind::Request, m);
         let reference = |seg: SegmentId| -> Result<Isometry3<f64>, Error> {
             model
@@ -399,18 +423,28 @@ impl Measurer {
                 source,
             });
         }
-        Ok(Self { templates, joints })
+        Ok(Self {
+            templates,
+            joints,
+            chain: None,
+        })
     }
 
     /// Every segment's pose in every frame of `data`, which must be labelled
     /// as the trial given to [`Measurer::new`] (markers are found by index;
-    /// an index beyond the file reads as missing).
+    /// an index beyond the file reads as missing): the templates of the
+    /// segments with three or more markers fitted to each frame (in a chain
+    /// model, in the chain's segment coordinates). A chain's own fit of
+    /// every frame is [`ChainMeasurer::poses`].
     pub fn poses(&self, data: &MarkerData) -> SegmentPoses {
         poses_of(&self.templates, data)
     }
 
     /// Measures every joint through `data` (labelled as the trial given to [`Measurer::new`]).
     pub fn measure(&self, data: &MarkerData) -> Angles {
+        if let Some(chain) = &self.chain {
+            return chain.measure(data);
+        }
         let poses = self.poses(data);
         let n = poses.n_frames;
         let mut warnings: Vec<String> = data

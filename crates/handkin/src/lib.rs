@@ -16,6 +16,7 @@
 pub mod accuracy;
 pub mod angles;
 pub mod calibrate;
+pub mod chain_angles;
 pub mod coverage;
 mod error;
 pub mod experiments;
