@@ -50,11 +50,16 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         .with_context(|| format!("handkin export-markers {}", a.file.display()))?;
     let n = data.n_frames();
     let mut added = 0usize;
+    // A chain model may leave joints out (a digit or the forearm not in its
+    // protocol); every joint it has is exported.
+    let partial = model.chain.is_some();
     for j in JointId::all() {
-        let jj = model
-            .joints
-            .get(&j.id())
-            .with_context(|| format!("{}: the model has no joint {j}", a.model.display()))?;
+        let Some(jj) = model.joints.get(&j.id()) else {
+            if partial {
+                continue;
+            }
+            anyhow::bail!("{}: the model has no joint {j}", a.model.display());
+        };
         let parent = SegmentId::from_id(&jj.parent).with_context(|| {
             format!(
                 "{}: joint {j} has an unknown parent {:?}",

@@ -404,6 +404,56 @@ impl ChainMeasurer {
         below
     }
 
+    /// Every chain segment's pose in the lab in every frame of `data`
+    /// (labelled as the trial given to [`ChainMeasurer::new`]), `None` where
+    /// the frame was not placed or nothing at or beyond the segment was
+    /// seen: what [`crate::pose::segment_poses`] gives for a chain model.
+    pub fn segment_poses(&self, data: &MarkerData) -> crate::pose::SegmentPoses {
+        let fitted = self.poses(data);
+        let n = data.n_frames();
+        let mut lab_from_segment: std::collections::BTreeMap<
+            SegmentId,
+            Vec<Option<Isometry3<f64>>>,
+        > = self
+            .segment_ids
+            .iter()
+            .map(|s| (*s, vec![None; n]))
+            .collect();
+        let mut empty = vec![0usize; self.segment_ids.len()];
+        for (f, (pose, seen)) in fitted.poses.iter().zip(&fitted.observed).enumerate() {
+            let lab = pose
+                .as_ref()
+                .map(|p| handkin_fit::chain_segment_poses(&self.model, p));
+            for (i, seg) in self.segment_ids.iter().enumerate() {
+                match (&lab, seen.get(i).copied().unwrap_or(false)) {
+                    (Some(lab), true) => {
+                        if let Some(track) = lab_from_segment.get_mut(seg) {
+                            track[f] = Some(lab[i]);
+                        }
+                    }
+                    _ => empty[i] += 1,
+                }
+            }
+        }
+        let warnings = self
+            .segment_ids
+            .iter()
+            .zip(&empty)
+            .filter(|(_, k)| **k > 0)
+            .map(|(seg, k)| {
+                format!(
+                    "{}: segment {seg} is undefined in {k} of {n} frames",
+                    data.source
+                )
+            })
+            .collect();
+        crate::pose::SegmentPoses {
+            n_frames: n,
+            lab_from_segment,
+            warnings,
+        }
+    }
+
     /// Fits every frame of `data` (labelled as the trial given to
     /// [`ChainMeasurer::new`]), each started from the last frame placed.
     pub fn poses(&self, data: &MarkerData) -> ChainPoses {

@@ -97,11 +97,18 @@ pub fn resolve(model: &ModelJson, data: &MarkerData) -> Result<Templates, Error>
     Ok(Templates { segments })
 }
 
-/// Fits every segment's template (three or more markers) to every frame of `data`.
+/// Fits every segment's template (three or more markers) to every frame of
+/// `data`; for a chain model, every segment's pose by inverse kinematics of
+/// the chain ([`crate::chain_angles::ChainMeasurer::segment_poses`]).
 ///
 /// # Errors
 /// As [`resolve`].
 pub fn segment_poses(model: &ModelJson, data: &MarkerData) -> Result<SegmentPoses, Error> {
+    // A chain model's segments need not carry three markers: their poses
+    // come from inverse kinematics of the whole chain.
+    if let Some(chain) = crate::chain_angles::ChainMeasurer::new(model, data)? {
+        return Ok(chain.segment_poses(data));
+    }
     let templates = resolve(model, data)?;
     Ok(poses_of(&templates, data))
 }

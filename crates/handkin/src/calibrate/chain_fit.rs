@@ -480,7 +480,7 @@ fn functional_start(
     for (n, f) in nodes.iter_mut().zip(first_is_flexion) {
         n.first_is_flexion = f;
     }
-    orient(&mut model, &mut poses, nodes, protocol.side);
+    orient(&mut model, &mut poses, &mut *nodes, protocol.side);
     let poses = refit_states(&model, observed, &poses, nodes.len());
     Ok((model, poses))
 }
@@ -603,7 +603,7 @@ fn motion_axes(
 fn orient(
     model: &mut ChainModel,
     poses: &mut [ChainPose],
-    nodes: &[Node],
+    nodes: &mut [Node],
     side: crate::model::Side,
 ) {
     let lab = chain_segment_poses(model, &poses[0]);
@@ -661,6 +661,15 @@ fn orient(
                 let r1 = UnitQuaternion::from_axis_angle(&u, poses[0].joints[i].angles[0]);
                 let v_now = parent_rot * (r1 * j.second_axis().into_inner());
                 let u_lab = parent_rot * u.into_inner();
+                // Flexion is the axis more nearly parallel to the digit's
+                // next hinge, as the hierarchical calibration labels it.
+                if let Some(h) = next.and_then(|k| {
+                    let jk = model.segments[k].joint.as_ref()?;
+                    matches!(jk.kind, JointKind::Hinge | JointKind::ParallelHinge)
+                        .then(|| lab[i].rotation * jk.first_axis().into_inner())
+                }) {
+                    nodes[i].first_is_flexion = u_lab.dot(&h).abs() >= v_now.dot(&h).abs();
+                }
                 let (flex, abd) = if nodes[i].first_is_flexion {
                     (u_lab, v_now)
                 } else {
