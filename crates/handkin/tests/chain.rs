@@ -184,19 +184,17 @@ fn a_sparse_chain_models_segments_are_placed_in_every_frame() {
     let track = &poses.lab_from_segment[&seg];
     assert_eq!(track.len(), sim.markers.n_frames());
     assert!(track.iter().all(Option::is_some));
-    // The PIP centre, carried by the placed parent, stays on the true PIP
-    // axis in every frame of a noise-free trial: checked at the last frame
-    // against the markers' own geometry (the distal marker keeps its
-    // distance from the fitted centre).
-    let pp = &poses.lab_from_segment[&handkin::model::SegmentId::Pp(handkin::model::Finger::Index)];
-    let c_in_pp = nalgebra::Point3::from(model.joints["index_pip"].center_in_parent);
-    let dp = sim.markers.marker_index("D2_DP").unwrap();
-    let dist = |f: usize| (pp[f].unwrap() * c_in_pp - sim.markers.points[dp][f].unwrap()).norm();
-    let (first, last) = (dist(0), dist(sim.markers.n_frames() - 1));
-    assert!(first > 10.0, "{first}");
-    // PIP and DIP flex between the two frames, so the distance changes; the
-    // check is that both are finite and the placement did not fail.
-    assert!(last.is_finite());
+    // Noise-free, each placed middle phalanx carries its model markers onto
+    // the observed ones in every frame.
+    let template = &model.segments["index_mp"].markers;
+    for (label, at) in template {
+        let k = sim.markers.marker_index(label).unwrap();
+        for (f, pose) in track.iter().enumerate() {
+            let placed = pose.unwrap() * nalgebra::Point3::from(*at);
+            let d = (placed - sim.markers.points[k][f].unwrap()).norm();
+            assert!(d < 1e-3, "{label} frame {f}: {d} mm");
+        }
+    }
 }
 
 #[test]
