@@ -863,6 +863,13 @@ pub(super) fn calibrate_chain(
         fit = fit_chain(&fit.model, &observed, &poses, &robust).map_err(fail)?;
         fit.iterations += coarse_iterations;
     }
+    if opts.bootstrap > 0 {
+        warnings.push(format!(
+            "{source}: chain fit: no confidence regions: the bootstrap ({} replicates asked) is not yet \
+             implemented for the whole-chain method",
+            opts.bootstrap
+        ));
+    }
     if fit.stop == ChainStop::MaxIterations {
         warnings.push(format!(
             "{source}: chain fit: stopped at the iteration limit ({}) before converging",
