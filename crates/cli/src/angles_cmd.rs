@@ -54,16 +54,7 @@ pub struct AnglesArgs {
 /// Runs `handkin angles`.
 pub fn run(a: &AnglesArgs) -> anyhow::Result<()> {
     if let Some(out) = &a.out {
-        for input in [&a.file, &a.model] {
-            if let (Ok(x), Ok(y)) = (out.canonicalize(), input.canonicalize())
-                && x == y
-            {
-                anyhow::bail!(
-                    "--out {} is an input file; handkin never writes its input",
-                    out.display()
-                );
-            }
-        }
+        crate::bounds::outputs(&[&a.file, &a.model], &[("--out", out)], &[])?;
     }
     let text = std::fs::read_to_string(&a.model)
         .with_context(|| format!("cannot read the model {}", a.model.display()))?;

@@ -129,31 +129,17 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         } else {
             CalMethod::Chain
         });
-    if let Some(out) = &a.out
-        && same_file(out, &a.file)
-    {
-        anyhow::bail!(
-            "--out {} is the input file; handkin never writes its input",
-            out.display()
-        );
-    }
-    if let Some(report) = &a.report
-        && same_file(report, &a.file)
-    {
-        anyhow::bail!(
-            "--report {} is the input file; handkin never writes its input",
-            report.display()
-        );
-    }
+    // Every check before any work: the counts, the targets, the outputs.
+    crate::bounds::count("--bootstrap", a.bootstrap, crate::bounds::MAX_BOOTSTRAP)?;
+    crate::bounds::positive("--target-center-mm", a.target_center_mm)?;
+    crate::bounds::positive("--target-axis-deg", a.target_axis_deg)?;
+    let mut inputs: Vec<&Path> = vec![a.file.as_path()];
+    inputs.extend(a.protocol.as_deref());
+    let mut files: Vec<(&str, &Path)> = Vec::new();
+    files.extend(a.out.as_deref().map(|p| ("--out", p)));
+    files.extend(a.report.as_deref().map(|p| ("--report", p)));
+    crate::bounds::outputs(&inputs, &files, &[])?;
     let data = handkin::trial::read(&a.file)?;
-    for (name, v) in [
-        ("--target-center-mm", a.target_center_mm),
-        ("--target-axis-deg", a.target_axis_deg),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            anyhow::bail!("{name} {v} must be a positive number");
-        }
-    }
     let opts = CalibrationOptions {
         method,
         seed: a.seed,
@@ -229,13 +215,6 @@ fn shell_quote(arg: &str) -> String {
         arg.to_string()
     } else {
         format!("'{}'", arg.replace('\'', "'\\''"))
-    }
-}
-
-fn same_file(a: &Path, b: &Path) -> bool {
-    match (a.canonicalize(), b.canonicalize()) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => false,
     }
 }
 

@@ -44,6 +44,11 @@ pub struct CoverageArgs {
 
 /// Runs `handkin coverage`.
 pub fn run(a: &CoverageArgs) -> anyhow::Result<()> {
+    crate::bounds::count("--trials", a.trials, crate::bounds::MAX_TRIALS)?;
+    crate::bounds::count("--bootstrap", a.bootstrap, crate::bounds::MAX_BOOTSTRAP)?;
+    if let Some(out) = &a.out {
+        crate::bounds::outputs(&[], &[("--out", out)], &[])?;
+    }
     for (name, v) in [("--noise", a.noise), ("--artifact", a.artifact)] {
         if !(v.is_finite() && v >= 0.0) {
             anyhow::bail!("{name} {v} must be a non-negative number of mm");

@@ -41,6 +41,7 @@ fn virtual_labels(j: JointId) -> Vec<String> {
 
 /// Runs `handkin export-markers`.
 pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
+    crate::bounds::outputs(&[&a.file, &a.model], &[("--out", &a.out)], &[])?;
     let text = std::fs::read_to_string(&a.model)
         .with_context(|| format!("cannot read {}", a.model.display()))?;
     let model: ModelJson = serde_json::from_str(&text)

@@ -132,6 +132,7 @@ fn frame_line(f: &Option<FrameInfo>, data: &MarkerData) -> String {
 /// Runs `handkin center`.
 pub fn center(args: &CenterArgs) -> anyhow::Result<()> {
     let a = &args.common;
+    crate::bounds::count("--bootstrap", args.bootstrap, crate::bounds::MAX_BOOTSTRAP)?;
     let data = read(&a.file)?;
     let opts = CenterOptions {
         method: args.method,

@@ -5,6 +5,7 @@
 //! frame, with exit code 2. See `handkin help <command>`.
 
 mod angles_cmd;
+mod bounds;
 mod calibrate_cmd;
 mod coverage_cmd;
 mod demo;

@@ -107,6 +107,16 @@ struct Failure {
 
 /// Runs `handkin repeatability`.
 pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
+    if let Some(n) = a.simulate {
+        crate::bounds::count("--simulate", n, crate::bounds::MAX_TRIALS)?;
+    }
+    if let Some(k) = a.windows {
+        crate::bounds::count("--windows", k, crate::bounds::MAX_SMALL_COUNT)?;
+    }
+    if let Some(out) = &a.out {
+        let inputs: Vec<&std::path::Path> = a.files.iter().map(|p| p.as_path()).collect();
+        crate::bounds::outputs(&inputs, &[], &[("--out", out)])?;
+    }
     if let Some(k) = a.windows {
         return run_windows(a, k);
     }

@@ -92,6 +92,18 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1");
     }
+    crate::bounds::count("--trials", args.trials, crate::bounds::MAX_TRIALS)?;
+    crate::bounds::count("--subjects", args.subjects, crate::bounds::MAX_SMALL_COUNT)?;
+    if let Some(t) = args.threads {
+        crate::bounds::count("--threads", t, crate::bounds::MAX_SMALL_COUNT)?;
+    }
+    let report_file: Vec<(&str, &std::path::Path)> = args
+        .report
+        .as_deref()
+        .map(|r| ("--report", r))
+        .into_iter()
+        .collect();
+    crate::bounds::outputs(&[], &report_file, &[("--out", &args.out)])?;
     if !(args.marker_scale.is_finite() && args.marker_scale > 0.0) {
         anyhow::bail!(
             "--marker-scale must be a positive number, not {}",

@@ -128,6 +128,8 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     if !(args.rate.is_finite() && args.rate > 0.0) {
         anyhow::bail!("--rate must be a positive number of Hz, not {}", args.rate);
     }
+    crate::bounds::frames(args.duration, args.rate)?;
+    crate::bounds::outputs(&[], &[], &[("--out", &args.out)])?;
     let mut hand = match args.subject {
         Some(seed) => VirtualHand::subject(seed),
         None => VirtualHand::adult_male_right(),

@@ -645,3 +645,72 @@ fn protocol_check_accepts_a_sparse_set_and_lists_every_fault_of_a_bad_one() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn huge_counts_and_clashing_outputs_are_refused_before_any_work() {
+    // Issue 14, item 11: these used to abort allocating, overflow, or write
+    // the report over the model after the work was done.
+    let d = temp_dir("bounds");
+    let sim = d.join("sim");
+    let s = handkin(&[
+        "simulate",
+        "--out",
+        sim.to_str().unwrap(),
+        "--duration",
+        "2",
+        "--rate",
+        "50",
+    ]);
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    let trial = sim.join("trial.trc");
+    let trial = trial.to_str().unwrap();
+    let model = d.join("hand.json");
+    let model = model.to_str().unwrap();
+    for (args, want) in [
+        (
+            vec!["calibrate", trial, "--bootstrap", "1000000000"],
+            "--bootstrap 1000000000 is above the cap",
+        ),
+        (
+            vec!["calibrate", trial, "--bootstrap", "18446744073709551615"],
+            "above the cap",
+        ),
+        (
+            vec!["calibrate", trial, "--out", model, "--report", model],
+            "--out and --report are the same file",
+        ),
+        (
+            vec!["calibrate", trial, "--out", "/no/such/dir/hand.json"],
+            "does not exist",
+        ),
+        (
+            vec![
+                "reproduce",
+                "fig7",
+                "--trials",
+                "4294967295",
+                "--out",
+                d.to_str().unwrap(),
+            ],
+            "--trials 4294967295 is above the cap",
+        ),
+        (
+            vec![
+                "simulate",
+                "--duration",
+                "1e9",
+                "--out",
+                d.to_str().unwrap(),
+            ],
+            "above the cap",
+        ),
+    ] {
+        let o = handkin(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        // Refused before the work: no model was written.
+        assert!(!Path::new(model).exists(), "{args:?} wrote {model}");
+    }
+    std::fs::remove_dir_all(&d).unwrap();
+}

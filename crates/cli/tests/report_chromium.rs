@@ -165,7 +165,7 @@ fn the_report_loads_draws_and_lists_every_joint_in_chromium() {
     ]);
     assert!(!o.status.success());
     assert!(
-        String::from_utf8_lossy(&o.stderr).contains("is the input file"),
+        String::from_utf8_lossy(&o.stderr).contains("is an input file"),
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );

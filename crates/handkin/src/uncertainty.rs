@@ -74,6 +74,11 @@ use serde::{Deserialize, Serialize};
 /// The replicates of the bootstrap when none is asked for.
 pub const DEFAULT_REPLICATES: usize = 50;
 
+/// The most replicates a calibration takes: 200 times the default, about
+/// four minutes of a 1500-frame trial on 2 cores; more is refused, never
+/// allocated.
+pub const MAX_REPLICATES: usize = 10_000;
+
 /// The confidence level of every region.
 pub const LEVEL: f64 = 0.95;
 

@@ -527,6 +527,17 @@ pub fn calibrate_full(
     protocol: &Protocol,
     opts: &CalibrationOptions,
 ) -> Result<Calibration, Error> {
+    if opts.bootstrap > crate::uncertainty::MAX_REPLICATES {
+        return Err(Error::new(
+            crate::error::ErrorKind::Request,
+            format!(
+                "{}: {} bootstrap replicates is above the cap of {}",
+                data.source,
+                opts.bootstrap,
+                crate::uncertainty::MAX_REPLICATES
+            ),
+        ));
+    }
     if opts.method == CalMethod::Chain {
         return chain_fit::calibrate_chain(data, protocol, opts);
     }
