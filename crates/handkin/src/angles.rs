@@ -346,9 +346,16 @@ impl Measurer {
     /// [`ErrorKind::UnknownMarker`] listing every model marker missing from
     /// the file; [`ErrorKind::Request`] when the model lacks a joint, a
     /// segment's reference frame, or an axis, or (a chain model) as
-    /// [`crate::chain_angles::chain_model`].
+    /// [`crate::chain_angles::chain_model`], or when the trial is about 1000
+    /// times too small or large for a hand ([`crate::trial::check_hand_scale`]).
     pub fn new(model: &ModelJson, data: &MarkerData) -> Result<Self, Error> {
         let templates = resolve(model, data)?;
+        let segments: Vec<Vec<String>> = model
+            .segments
+            .values()
+            .map(|s| s.markers.keys().cloned().collect())
+            .collect();
+        crate::trial::check_hand_scale(data, &segments)?;
         if let Some(chain) = ChainMeasurer::new(model, data)? {
             return Ok(Self {
                 templates,

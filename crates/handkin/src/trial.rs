@@ -114,6 +114,74 @@ fn edit_distance(a: &str, b: &str) -> usize {
     prev[b.len()]
 }
 
+/// Below this median distance (mm) between the markers of one segment, the
+/// coordinates are too small for a hand: a hand's markers sit 5–150 mm
+/// apart, so this is 5 times below the closest and 1000 times below a
+/// typical spacing.
+pub const HAND_SCALE_MIN_MM: f64 = 1.0;
+
+/// Above this median distance (mm) between the markers of one segment, the
+/// coordinates are too large for a hand (7 times beyond the widest spacing).
+pub const HAND_SCALE_MAX_MM: f64 = 1000.0;
+
+/// Refuses a trial whose markers are about 1000 times too close or too far
+/// apart for a hand: the file's units are not what it declares. `segments`
+/// lists each segment's labels; the median over every pair of markers on a
+/// segment, each at the first frame where both are present, is compared
+/// with [`HAND_SCALE_MIN_MM`] and [`HAND_SCALE_MAX_MM`].
+///
+/// # Errors
+/// [`ErrorKind::Request`] naming the file, the median distance, the declared
+/// units and the likely ones.
+pub fn check_hand_scale(data: &MarkerData, segments: &[Vec<String>]) -> Result<(), Error> {
+    let mut distances = Vec::new();
+    for labels in segments {
+        let idx: Vec<usize> = labels.iter().filter_map(|l| data.marker_index(l)).collect();
+        for (k, &a) in idx.iter().enumerate() {
+            for &b in &idx[k + 1..] {
+                let (ta, tb) = (data.trajectory(a), data.trajectory(b));
+                if let Some(d) = ta
+                    .iter()
+                    .zip(tb)
+                    .find_map(|(p, q)| p.zip(*q).map(|(p, q)| (p - q).norm()))
+                    .filter(|d| d.is_finite())
+                {
+                    distances.push(d);
+                }
+            }
+        }
+    }
+    if distances.is_empty() {
+        return Ok(());
+    }
+    distances.sort_by(f64::total_cmp);
+    let median = distances[distances.len() / 2];
+    let declared = data.declared_units.symbol();
+    let (likely, ratio) = if median < HAND_SCALE_MIN_MM {
+        (
+            "metres (the values are about 1000 times too small for millimetres)",
+            "close",
+        )
+    } else if median > HAND_SCALE_MAX_MM {
+        (
+            "millimetres declared as metres (about 1000 times too large)",
+            "far",
+        )
+    } else {
+        return Ok(());
+    };
+    Err(Error::new(
+        ErrorKind::Request,
+        format!(
+            "{}: the markers of one segment are a median {median:.4} mm apart ({} pairs), too {ratio} for a \
+             hand ({HAND_SCALE_MIN_MM}–{HAND_SCALE_MAX_MM} mm); the file declares {declared}, and is likely in \
+             {likely}. Nothing was fitted",
+            data.source,
+            distances.len()
+        ),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -280,3 +280,29 @@ fn a_trial_in_metres_gives_the_same_model_in_mm() {
         assert!(d < 1e-4, "{j}: {d} mm");
     }
 }
+
+#[test]
+fn a_trial_in_the_wrong_units_is_refused_and_the_likely_unit_named() {
+    // Issue 14, item 5: a TRC in metres labelled mm reported "no motion", and
+    // a C3D declaring m while holding mm put the wrist 300 m away.
+    let sim = trial(1.0, 1.0, 50.0, 3);
+    let protocol = Protocol::paper42(Side::Right);
+    for (scale, want) in [
+        (1e-3, "likely in metres"),
+        (1e3, "millimetres declared as metres"),
+    ] {
+        let mut data = sim.markers.clone();
+        for track in &mut data.points {
+            for p in track.iter_mut().flatten() {
+                *p = Point3::from(p.coords * scale);
+            }
+        }
+        for method in [CalMethod::Geometric, CalMethod::Chain] {
+            let e = calibrate(&data, &protocol, &opts(method)).unwrap_err();
+            assert_eq!(e.kind(), ErrorKind::Request);
+            assert!(e.to_string().contains(want), "{scale} {method}: {e}");
+        }
+    }
+    // The right units pass the check.
+    assert!(calibrate(&sim.markers, &protocol, &opts(CalMethod::Geometric)).is_ok());
+}

@@ -503,7 +503,10 @@ impl Calib<'_> {
 /// # Errors
 /// - [`ErrorKind::Request`](crate::ErrorKind::Request) for a protocol this
 ///   calibration cannot serve, naming every segment and joint at fault
-///   ([`Protocol::hierarchical_faults`]);
+///   ([`Protocol::hierarchical_faults`]) with a hierarchical method, for
+///   more than [`crate::uncertainty::MAX_REPLICATES`] bootstrap replicates,
+///   and for a trial about 1000 times too small or large for a hand (wrong
+///   units, [`trial::check_hand_scale`]);
 /// - [`ErrorKind::UnknownMarker`](crate::ErrorKind::UnknownMarker) listing every protocol marker missing from
 ///   the file, with the closest labels present;
 /// - [`ErrorKind::Fit`](crate::ErrorKind::Fit) when a segment's frame cannot be built (collinear
@@ -538,6 +541,11 @@ pub fn calibrate_full(
             ),
         ));
     }
+    let segments: Vec<Vec<String>> = SegmentId::all()
+        .into_iter()
+        .map(|s| protocol.labels(s))
+        .collect();
+    trial::check_hand_scale(data, &segments)?;
     if opts.method == CalMethod::Chain {
         return chain_fit::calibrate_chain(data, protocol, opts);
     }
