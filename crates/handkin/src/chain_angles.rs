@@ -315,7 +315,7 @@ impl ChainMeasurer {
         for (s, cs) in chain_json.segments.iter().enumerate() {
             for label in &cs.markers {
                 total += 1;
-                match data.marker_index(label) {
+                match crate::trial::model_marker_index(data, label) {
                     Some(i) => {
                         index.push(i);
                         marker_segment.push(s);

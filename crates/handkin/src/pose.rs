@@ -59,8 +59,9 @@ pub struct SegmentPoses {
 
 /// Finds every marker of the model's templates in the trial.
 ///
-/// Labels are matched with [`MarkerData::marker_index`], so a subject prefix
-/// (`Subject:RSP`) on either side is ignored.
+/// Labels are matched with [`crate::trial::model_marker_index`], so a
+/// subject prefix (`Subject:RSP`) on either side is ignored, and a trial
+/// with another subject's prefix than the model's is matched afresh.
 ///
 /// # Errors
 /// [`ErrorKind::UnknownMarker`] listing every model marker missing from the
@@ -80,7 +81,7 @@ pub fn resolve(model: &ModelJson, data: &MarkerData) -> Result<Templates, Error>
         let mut markers = Vec::with_capacity(seg.markers.len());
         for (label, p) in &seg.markers {
             total += 1;
-            match data.marker_index(label) {
+            match crate::trial::model_marker_index(data, label) {
                 Some(index) => markers.push(TemplateMarker {
                     label: label.clone(),
                     index,

@@ -114,6 +114,18 @@ fn edit_distance(a: &str, b: &str) -> usize {
     prev[b.len()]
 }
 
+/// Finds a model's marker in a trial that may carry another subject prefix:
+/// the label as the model has it ([`MarkerData::marker_index`]), else its
+/// name without the model's prefix (`Subject1:RSP` finds `Subject2:RSP`
+/// when exactly one label of the trial has that name). A model is a
+/// subject's, and each trial's prefix is matched afresh.
+pub fn model_marker_index(data: &MarkerData, label: &str) -> Option<usize> {
+    data.marker_index(label).or_else(|| {
+        let (_, name) = label.trim().rsplit_once(':')?;
+        data.marker_index(name)
+    })
+}
+
 /// Below this median distance (mm) between the markers of one segment, the
 /// coordinates are too small for a hand: a hand's markers sit 5–150 mm
 /// apart, so this is 5 times below the closest and 1000 times below a

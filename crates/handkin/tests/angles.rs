@@ -330,3 +330,36 @@ fn another_noise_free_trial_shares_the_calibrations_zero() {
         assert!(e < REFERENCE_POSE_DEG, "{j} {}: {e:e} deg", dof.name());
     }
 }
+
+#[test]
+fn a_trial_of_another_subject_prefix_is_matched_afresh() {
+    // Issue 14, item 7: a model calibrated on `S1:` labels measures a trial
+    // labelled `S2:` (GUIDE.md: the prefix is ignored), with the same angles.
+    let sim = right(1.0, 1.0, 11);
+    let relabel = |data: &MarkerData, prefix: &str| {
+        let mut d = data.clone();
+        d.labels = d.labels.iter().map(|l| format!("{prefix}{l}")).collect();
+        d
+    };
+    let s1 = relabel(&sim.markers, "S1:");
+    let mut protocol = Protocol::paper42(Side::Right);
+    protocol.prefix = "S1:".into();
+    let model = calibrate(
+        &s1,
+        &protocol,
+        &CalibrationOptions {
+            method: CalMethod::Geometric,
+            ..CalibrationOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        model.segments["dorsum"]
+            .markers
+            .keys()
+            .all(|l| l.starts_with("S1:"))
+    );
+    let a1 = measure(&model, &s1).unwrap();
+    let a2 = measure(&model, &relabel(&sim.markers, "S2:")).unwrap();
+    assert_eq!(a1.to_csv(), a2.to_csv());
+}
