@@ -49,6 +49,8 @@ pub struct AnglesArgs {
     /// Print one JSON object (ranges, every angle, warnings) instead of a summary.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub trial: crate::trial_args::TrialArgs,
 }
 
 /// Runs `handkin angles`.
@@ -60,7 +62,7 @@ pub fn run(a: &AnglesArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot read the model {}", a.model.display()))?;
     let model: ModelJson = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a handkin model file", a.model.display()))?;
-    let data = handkin::trial::read(&a.file)?;
+    let data = a.trial.prepare(handkin::trial::read(&a.file)?)?;
     let angles = measure(&model, &data).with_context(|| {
         format!(
             "handkin angles {} --model {}",

@@ -67,6 +67,8 @@ pub struct CalibrateArgs {
     /// frames, SCoRE) or `markers` (the method's sphere fit, as the paper).
     #[arg(long, default_value = "poses")]
     pub ball_centers: BallCenters,
+    #[command(flatten)]
+    pub trial: crate::trial_args::TrialArgs,
 }
 
 /// Arguments of `handkin protocol`.
@@ -139,7 +141,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
     files.extend(a.out.as_deref().map(|p| ("--out", p)));
     files.extend(a.report.as_deref().map(|p| ("--report", p)));
     crate::bounds::outputs(&inputs, &files, &[])?;
-    let data = handkin::trial::read(&a.file)?;
+    let data = a.trial.prepare(handkin::trial::read(&a.file)?)?;
     let opts = CalibrationOptions {
         method,
         seed: a.seed,
@@ -153,8 +155,41 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         hinge_axes: a.hinge_axes,
         ball_centers: a.ball_centers,
     };
-    let cal = calibrate_full(&data, &protocol, &opts)
+    let mut cal = calibrate_full(&data, &protocol, &opts)
         .with_context(|| format!("handkin calibrate {}", a.file.display()))?;
+    // The side the markers show (issue 14, item 6): an explicit side
+    // (--side, or a protocol file's) that contradicts them is an error; the
+    // built-in protocol's default side gives way to them.
+    if let Some(seen) = handkin::calibrate::side_from_geometry(&cal.model)
+        && seen != protocol.side
+    {
+        let name = |s: Side| if s == Side::Left { "left" } else { "right" };
+        if a.side.is_some() || a.protocol.is_some() {
+            anyhow::bail!(
+                "handkin calibrate {}: the markers are a {} hand's, but {} says {}; give --side {} \
+                 (or side = \"{}\" in the protocol) if the markers are right",
+                a.file.display(),
+                name(seen),
+                if a.side.is_some() {
+                    "--side"
+                } else {
+                    "the protocol"
+                },
+                name(protocol.side),
+                name(seen),
+                name(seen)
+            );
+        }
+        let mut flipped = protocol.clone();
+        flipped.side = seen;
+        cal = calibrate_full(&data, &flipped, &opts)
+            .with_context(|| format!("handkin calibrate {}", a.file.display()))?;
+        cal.model.warnings.push(format!(
+            "{}: side {} read from the markers (the built-in protocol's default is right)",
+            data.source,
+            name(seen)
+        ));
+    }
     let model = &cal.model;
     let text = serde_json::to_string_pretty(model)?;
     if let Some(out) = &a.out {

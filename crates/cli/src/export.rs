@@ -22,6 +22,8 @@ pub struct ExportArgs {
     /// Where to write: `.trc` or `.c3d`. Never the input file.
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub trial: crate::trial_args::TrialArgs,
 }
 
 /// The virtual markers of one joint: its centre, then the ends of its axes.
@@ -46,7 +48,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot read {}", a.model.display()))?;
     let model: ModelJson = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a handkin model file", a.model.display()))?;
-    let mut data = handkin::trial::read(&a.file)?;
+    let mut data = a.trial.prepare(handkin::trial::read(&a.file)?)?;
     let poses = segment_poses(&model, &data)
         .with_context(|| format!("handkin export-markers {}", a.file.display()))?;
     let n = data.n_frames();

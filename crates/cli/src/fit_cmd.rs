@@ -29,6 +29,8 @@ pub struct FitArgs {
     /// Print one JSON object on stdout instead of a summary.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub trial: crate::trial_args::TrialArgs,
 }
 
 /// Arguments of `handkin center`.
@@ -55,8 +57,8 @@ pub struct AxisArgs {
     pub method: AxisMethod,
 }
 
-fn read(file: &std::path::Path) -> anyhow::Result<MarkerData> {
-    let data = handkin::trial::read(file)?;
+fn read(a: &FitArgs) -> anyhow::Result<MarkerData> {
+    let data = a.trial.prepare(handkin::trial::read(&a.file)?)?;
     Ok(data)
 }
 
@@ -133,7 +135,7 @@ fn frame_line(f: &Option<FrameInfo>, data: &MarkerData) -> String {
 pub fn center(args: &CenterArgs) -> anyhow::Result<()> {
     let a = &args.common;
     crate::bounds::count("--bootstrap", args.bootstrap, crate::bounds::MAX_BOOTSTRAP)?;
-    let data = read(&a.file)?;
+    let data = read(a)?;
     let opts = CenterOptions {
         method: args.method,
         es: EsOptions {
@@ -272,7 +274,7 @@ fn summary_tail(m: &[MarkerRadius], rms: f64, rom: f64, cond: f64, used: usize, 
 /// Runs `handkin axis`.
 pub fn axis(args: &AxisArgs) -> anyhow::Result<()> {
     let a = &args.common;
-    let data = read(&a.file)?;
+    let data = read(a)?;
     let opts = AxisOptions {
         method: args.method,
         es: EsOptions {

@@ -10,11 +10,13 @@ mod calibrate_cmd;
 mod coverage_cmd;
 mod demo;
 mod export;
+mod filter_cmd;
 mod fit_cmd;
 mod inspect;
 mod repeatability_cmd;
 mod reproduce;
 mod simulate;
+mod trial_args;
 
 use std::process::ExitCode;
 
@@ -55,6 +57,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Measure joint angles in any trial with a calibrated model.
     Angles(angles_cmd::AnglesArgs),
+    /// Low-pass filter (and optionally trim) a trial and write it as TRC or C3D.
+    Filter(filter_cmd::FilterArgs),
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -71,6 +75,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(&a),
         Command::Coverage(a) => coverage_cmd::run(&a),
         Command::Angles(a) => angles_cmd::run(&a),
+        Command::Filter(a) => filter_cmd::run(&a),
     }
 }
 

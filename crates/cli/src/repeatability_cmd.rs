@@ -97,6 +97,8 @@ pub struct RepeatabilityArgs {
     /// Print one JSON object on stdout instead of a table.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub trial: crate::trial_args::TrialArgs,
 }
 
 /// A trial that was left out.
@@ -127,6 +129,9 @@ pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
         ..CalibrationOptions::default()
     };
     if let Some(n) = a.simulate {
+        if a.trial.any() {
+            anyhow::bail!("--lowpass, --frames and --time apply to trial files, not to --simulate");
+        }
         let sim = SimOptions {
             rate_hz: a.rate,
             seed: a.sim_seed,
@@ -142,10 +147,13 @@ pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
     }
     // par_iter keeps the input order in what it collects. The reader's errors
     // name the file already; the calibration's are prefixed with it.
-    let read: Vec<(String, Result<MarkerData, handkin::Error>)> = a
+    let read: Vec<(String, anyhow::Result<MarkerData>)> = a
         .files
         .par_iter()
-        .map(|f| (f.display().to_string(), handkin::trial::read(f)))
+        .map(|f| {
+            let d = handkin::trial::read(f).map_err(anyhow::Error::new);
+            (f.display().to_string(), d.and_then(|d| a.trial.prepare(d)))
+        })
         .collect();
     let mut failures = Vec::new();
     let mut data = Vec::new();
@@ -457,7 +465,7 @@ fn run_windows(a: &RepeatabilityArgs, k: usize) -> anyhow::Result<()> {
     let (Some(moving), Some(frame)) = (&a.markers, &a.frame_markers) else {
         anyhow::bail!("--windows needs --markers and --frame-markers");
     };
-    let data = handkin::trial::read(file)?;
+    let data = a.trial.prepare(handkin::trial::read(file)?)?;
     let opts = CenterOptions {
         method: a.method.center(),
         es: EsOptions {

@@ -714,3 +714,43 @@ fn huge_counts_and_clashing_outputs_are_refused_before_any_work() {
     }
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_left_hand_under_the_default_protocol_is_calibrated_as_left_and_an_explicit_right_is_refused() {
+    // Issue 14, item 6.
+    let d = temp_dir("side");
+    let sim = d.join("sim");
+    let s = handkin(&[
+        "simulate",
+        "--out",
+        sim.to_str().unwrap(),
+        "--side",
+        "left",
+        "--duration",
+        "4",
+        "--rate",
+        "50",
+    ]);
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    let trial = sim.join("trial.trc");
+    let trial = trial.to_str().unwrap();
+    let model = d.join("hand.json");
+    let o = handkin(&[
+        "calibrate",
+        trial,
+        "--method",
+        "geometric",
+        "--bootstrap",
+        "0",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(m["side"], "left");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("side left read from the markers"));
+    let o = handkin(&["calibrate", trial, "--side", "right", "--bootstrap", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("the markers are a left hand's"));
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -3,6 +3,8 @@
 //! This crate holds everything that knows about hands and trials: reading a
 //! trial's markers into the estimators' input ([`trial`]), fitting one joint
 //! from a file ([`joint`]), and the simulator of known joints ([`sim`]).
+//! A trial can first be cut to a range of frames ([`select`]) and low-pass
+//! filtered without lag ([`filter`]).
 //! The estimators themselves live in [`handkin_fit`], the file readers in
 //! [`handkin_io`].
 //!
@@ -20,6 +22,7 @@ pub mod chain_angles;
 pub mod coverage;
 mod error;
 pub mod experiments;
+pub mod filter;
 pub mod gate;
 pub mod joint;
 pub mod model;
@@ -28,6 +31,7 @@ pub mod protocol;
 pub mod repeatability;
 pub mod report;
 pub mod seed;
+pub mod select;
 pub mod sim;
 pub mod trial;
 pub mod uncertainty;

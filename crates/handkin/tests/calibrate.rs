@@ -306,3 +306,42 @@ fn a_trial_in_the_wrong_units_is_refused_and_the_likely_unit_named() {
     // The right units pass the check.
     assert!(calibrate(&sim.markers, &protocol, &opts(CalMethod::Geometric)).is_ok());
 }
+
+#[test]
+fn the_side_is_read_from_the_markers_whatever_side_the_protocol_says() {
+    // Issue 14, item 6: a left hand calibrated with the default (right)
+    // protocol recorded "right" with no warning. The geometry says which.
+    use handkin::calibrate::side_from_geometry;
+    let sim = trial(1.0, 1.0, 50.0, 5);
+    let left_hand = VirtualHand::adult_male_right().mirrored();
+    let left = simulate(
+        &left_hand,
+        &SimOptions {
+            rate_hz: 50.0,
+            seed: 5,
+            ..SimOptions::default()
+        },
+        &Protocol::paper42(Side::Left),
+    )
+    .unwrap();
+    for (data, truth) in [(&sim.markers, Side::Right), (&left.markers, Side::Left)] {
+        for said in [Side::Right, Side::Left] {
+            let model =
+                calibrate(data, &Protocol::paper42(said), &opts(CalMethod::Geometric)).unwrap();
+            assert_eq!(
+                side_from_geometry(&model),
+                Some(truth),
+                "{truth:?} said {said:?}"
+            );
+            // A contradiction travels with the model as a warning.
+            let warned = model.warnings.iter().any(|w| w.contains("markers are a"));
+            assert_eq!(warned, said != truth, "{:?}", model.warnings);
+        }
+    }
+    let chain = calibrate(
+        &left.markers,
+        &Protocol::paper42(Side::Right),
+        &opts(CalMethod::Chain),
+    );
+    assert_eq!(side_from_geometry(&chain.unwrap()), Some(Side::Left));
+}

@@ -362,6 +362,55 @@ pub struct Calibration {
     pub first_frame: i64,
 }
 
+/// Which hand a calibrated model's markers describe, read from its geometry
+/// at the reference frame: with `d` the direction from the wrist (or the
+/// dorsum's markers) to the finger MCP centres, `r` from the little
+/// finger's MCP centre to the index finger's (towards the thumb) and `n`
+/// from the MCP centres to the dorsum's markers (the markers sit on the
+/// back of the hand, the joints beneath), `(d × r) · n` is positive on a
+/// right hand and negative on a left one. `None` when the model lacks the
+/// index or little MCP, the dorsum's markers, or the figure is within a
+/// tenth of its scale of zero.
+pub fn side_from_geometry(model: &ModelJson) -> Option<crate::model::Side> {
+    let center = |id: &str| model.joints.get(id).map(|j| Vector3::from(j.center));
+    let dorsum = model.segments.get("dorsum")?;
+    let place = dorsum
+        .lab_from_segment
+        .as_ref()
+        .map(crate::angles::frame_isometry)?;
+    let markers: Vec<Vector3<f64>> = dorsum
+        .markers
+        .values()
+        .map(|p| (place * Point3::from(*p)).coords)
+        .collect();
+    if markers.is_empty() {
+        return None;
+    }
+    let dorsal_at = markers.iter().sum::<Vector3<f64>>() / markers.len() as f64;
+    let (index, little) = (center("index_mcp")?, center("little_mcp")?);
+    let mcps: Vec<Vector3<f64>> = ["index_mcp", "middle_mcp", "ring_mcp", "little_mcp"]
+        .iter()
+        .filter_map(|id| center(id))
+        .collect();
+    let mcp_mean = mcps.iter().sum::<Vector3<f64>>() / mcps.len() as f64;
+    let proximal = center("wrist").unwrap_or(dorsal_at);
+    let d = (mcp_mean - proximal).try_normalize(1e-9)?;
+    let r = index - little;
+    let r = (r - d * d.dot(&r)).try_normalize(1e-9)?;
+    let n = dorsal_at - mcp_mean;
+    let n = n - d * d.dot(&n) - r * r.dot(&n);
+    let scale = (dorsal_at - mcp_mean).norm().max(1e-9);
+    let figure = d.cross(&r).dot(&n) / scale;
+    if figure.abs() < 0.1 {
+        return None;
+    }
+    Some(if figure > 0.0 {
+        crate::model::Side::Right
+    } else {
+        crate::model::Side::Left
+    })
+}
+
 /// A joint's name as a person writes it: `index PIP`, `thumb TM`, `wrist`.
 pub fn joint_name(j: JointId) -> String {
     match j.id().split_once('_') {
@@ -546,9 +595,41 @@ pub fn calibrate_full(
         .map(|s| protocol.labels(s))
         .collect();
     trial::check_hand_scale(data, &segments)?;
-    if opts.method == CalMethod::Chain {
-        return chain_fit::calibrate_chain(data, protocol, opts);
+    let mut cal = if opts.method == CalMethod::Chain {
+        chain_fit::calibrate_chain(data, protocol, opts)?
+    } else {
+        hierarchical(data, protocol, opts)?
+    };
+    if let Some(side) = side_from_geometry(&cal.model)
+        && side != protocol.side
+    {
+        let name = |s: crate::model::Side| match s {
+            crate::model::Side::Right => "right",
+            crate::model::Side::Left => "left",
+        };
+        let warning = format!(
+            "{}: the markers are a {} hand's (the thumb's side of the fingers, seen from the dorsum's markers), \
+             but the protocol says {}: every abduction sign is reversed; calibrate with side {} \
+             (--side {})",
+            data.source,
+            name(side),
+            name(protocol.side),
+            name(side),
+            name(side)
+        );
+        if !cal.model.warnings.contains(&warning) {
+            cal.model.warnings.push(warning);
+        }
     }
+    Ok(cal)
+}
+
+/// The hierarchical calibration (the paper's), after the checks of [`calibrate_full`].
+fn hierarchical(
+    data: &MarkerData,
+    protocol: &Protocol,
+    opts: &CalibrationOptions,
+) -> Result<Calibration, Error> {
     // A sparse or partial marker set is the whole-chain method's, not ours.
     protocol.check_hierarchical(&data.source)?;
     let missing: Vec<String> = protocol

@@ -1,0 +1,128 @@
+//! The options every command that reads a trial shares: `--frames A:B` or
+//! `--time S:E` (a part of the trial), and `--lowpass HZ` (a zero-lag
+//! low-pass filter). See [`handkin::select`] and [`handkin::filter`].
+
+use handkin::filter::lowpass;
+use handkin::select::{FrameRange, trim};
+use handkin_io::MarkerData;
+
+fn parse_frames(text: &str) -> Result<FrameRange, String> {
+    FrameRange::parse_frames(text).map_err(|e| e.to_string())
+}
+
+fn parse_time(text: &str) -> Result<FrameRange, String> {
+    FrameRange::parse_time(text).map_err(|e| e.to_string())
+}
+
+/// `--lowpass`, `--frames`, `--time`: what to do to a trial as it is read.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct TrialArgs {
+    /// Low-pass filter every marker coordinate at this cut-off, Hz (zero lag), before anything else.
+    ///
+    /// A 2nd-order Butterworth run forward and backward (4th order, no lag),
+    /// its cut-off corrected for the two passes (Winter 2009, §3.4), so that
+    /// the result is at −3 dB at HZ; HZ must be below half the frame rate.
+    /// Each run of samples between gaps is filtered on its own and padded
+    /// by reflection at its ends; gaps stay gaps, and runs shorter than 10
+    /// samples are left as they are (a warning counts them).
+    #[arg(long, value_name = "HZ")]
+    pub lowpass: Option<f64>,
+    /// Use only frames A to B (0-based indices, B exclusive; `A:` or `:B` leave an end open).
+    ///
+    /// The indices count the file's frames from 0, whatever number the file
+    /// gives its first frame: `100:600` is 500 frames, the 101st to the
+    /// 600th. Outputs that name frames keep the file's frame numbers.
+    #[arg(long, value_name = "A:B", value_parser = parse_frames, conflicts_with = "time")]
+    pub frames: Option<FrameRange>,
+    /// Use only the frames from S to E seconds (E exclusive; `S:` or `:E` leave an end open).
+    ///
+    /// Seconds count from the trial's first frame: the frames whose time
+    /// k / rate is at least S and below E. Not with --frames.
+    #[arg(long, value_name = "S:E", value_parser = parse_time)]
+    pub time: Option<FrameRange>,
+}
+
+impl TrialArgs {
+    /// Whether any of the options is given.
+    pub fn any(&self) -> bool {
+        self.lowpass.is_some() || self.frames.is_some() || self.time.is_some()
+    }
+
+    /// Trims `data` to `--frames` or `--time`, then filters it with
+    /// `--lowpass`; with none of them, `data` itself comes back untouched.
+    /// The filter's warnings travel in the returned data's warnings.
+    pub fn prepare(&self, data: MarkerData) -> anyhow::Result<MarkerData> {
+        // clap refuses both together; this keeps a hand-built value honest.
+        if self.frames.is_some() && self.time.is_some() {
+            anyhow::bail!("--frames and --time cannot be used together");
+        }
+        let mut data = data;
+        if let Some(range) = self.frames.or(self.time) {
+            data = trim(&data, range)?;
+        }
+        if let Some(hz) = self.lowpass {
+            data = lowpass(&data, hz)?;
+        }
+        Ok(data)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use handkin_io::{FileFormat, Units};
+    use nalgebra::Point3;
+
+    fn data() -> MarkerData {
+        MarkerData {
+            source: "t.trc".into(),
+            labels: vec!["A".into()],
+            rate_hz: 100.0,
+            first_frame: 1,
+            declared_units: Units::Millimetres,
+            points: vec![
+                (0..200)
+                    .map(|k| Some(Point3::new(f64::from(k % 7), 0.0, 0.0)))
+                    .collect(),
+            ],
+            warnings: vec![],
+            format: FileFormat::Trc,
+            software: None,
+        }
+    }
+
+    #[test]
+    fn nothing_given_changes_nothing() {
+        let d = data();
+        assert!(!TrialArgs::default().any());
+        assert_eq!(TrialArgs::default().prepare(d.clone()).unwrap(), d);
+    }
+
+    #[test]
+    fn trims_then_filters() {
+        let a = TrialArgs {
+            lowpass: Some(6.0),
+            frames: Some(FrameRange::parse_frames("50:150").unwrap()),
+            time: None,
+        };
+        let out = a.prepare(data()).unwrap();
+        let expected = lowpass(
+            &trim(&data(), FrameRange::parse_frames("50:150").unwrap()).unwrap(),
+            6.0,
+        )
+        .unwrap();
+        assert_eq!(out, expected);
+        assert_eq!(out.first_frame, 51);
+        let both = TrialArgs {
+            time: Some(FrameRange::parse_time("0:1").unwrap()),
+            ..a.clone()
+        };
+        assert!(both.prepare(data()).is_err());
+        let bad = TrialArgs {
+            lowpass: Some(f64::NAN),
+            ..TrialArgs::default()
+        };
+        let e = format!("{:#}", bad.prepare(data()).unwrap_err());
+        assert!(e.starts_with("t.trc: low-pass cut-off NaN Hz"), "{e}");
+    }
+}
