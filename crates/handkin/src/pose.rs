@@ -41,8 +41,11 @@ pub struct TemplateMarker {
 /// The templates of every segment of a model, resolved against one trial's labels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Templates {
-    /// Segment → its markers, in label order.
+    /// Segment → its markers, in label order. A marker the trial lacks has
+    /// an index beyond the file, so that it reads as missing in every frame.
     pub segments: BTreeMap<SegmentId, Vec<TemplateMarker>>,
+    /// The model's markers the trial lacks.
+    pub absent: Vec<String>,
 }
 
 /// Every segment's pose in every frame of one trial.
@@ -63,10 +66,15 @@ pub struct SegmentPoses {
 /// subject prefix (`Subject:RSP`) on either side is ignored, and a trial
 /// with another subject's prefix than the model's is matched afresh.
 ///
+/// A marker the trial lacks reads as missing in every frame, so that only
+/// the joints that need it are empty (issue 14, item 7), and a warning
+/// names it; if the trial lacks more than half of the model's markers, it
+/// is not a trial of this model's markers, and that is an error.
+///
 /// # Errors
-/// [`ErrorKind::UnknownMarker`] listing every model marker missing from the
-/// file, each with the closest labels present; [`ErrorKind::Request`] for a
-/// segment id the model does not know.
+/// [`ErrorKind::UnknownMarker`] when the file lacks more than half of the
+/// model's markers, listing them, each with the closest labels present;
+/// [`ErrorKind::Request`] for a segment id the model does not know.
 pub fn resolve(model: &ModelJson, data: &MarkerData) -> Result<Templates, Error> {
     let mut segments = BTreeMap::new();
     let mut missing = Vec::new();
@@ -87,15 +95,25 @@ pub fn resolve(model: &ModelJson, data: &MarkerData) -> Result<Templates, Error>
                     index,
                     position: Point3::new(p[0], p[1], p[2]),
                 }),
-                None => missing.push(label.clone()),
+                None => {
+                    missing.push(label.clone());
+                    markers.push(TemplateMarker {
+                        label: label.clone(),
+                        index: usize::MAX,
+                        position: Point3::new(p[0], p[1], p[2]),
+                    });
+                }
             }
         }
         segments.insert(sid, markers);
     }
-    if !missing.is_empty() {
+    if 2 * missing.len() > total {
         return Err(trial::missing_labels(data, &missing, total, "the model's"));
     }
-    Ok(Templates { segments })
+    Ok(Templates {
+        segments,
+        absent: missing,
+    })
 }
 
 /// Fits every segment's template (three or more markers) to every frame of
@@ -119,6 +137,14 @@ pub fn poses_of(templates: &Templates, data: &MarkerData) -> SegmentPoses {
     let n = data.n_frames();
     let mut lab_from_segment = BTreeMap::new();
     let mut warnings = Vec::new();
+    if !templates.absent.is_empty() {
+        warnings.push(format!(
+            "{}: {} of the model's markers are not in the file ({}); the joints that need them are empty",
+            data.source,
+            templates.absent.len(),
+            templates.absent.join(", ")
+        ));
+    }
     for (seg, markers) in &templates.segments {
         if markers.len() < 3 {
             continue;

@@ -260,16 +260,39 @@ fn missing_markers_leave_the_angles_empty_and_are_reported_once() {
 }
 
 #[test]
-fn a_missing_label_is_named() {
+fn a_label_the_file_lacks_empties_only_the_joints_that_need_it() {
+    // Issue 14, item 7: one missing marker used to stop the whole run.
     let mut sim = right(0.0, 0.0, 1);
     let label = Protocol::paper42(Side::Right)
         .labels(handkin::model::SegmentId::Mp(Finger::Middle))[1]
         .clone();
     let i = sim.markers.marker_index(&label).unwrap();
     sim.markers.labels[i] = "SOMETHING_ELSE".into();
-    let e = measure(&sim.truth, &sim.markers).unwrap_err();
+    let a = measure(&sim.truth, &sim.markers).unwrap();
+    assert!(
+        a.warnings.iter().any(|w| w.contains(&label)),
+        "{:?}",
+        a.warnings
+    );
+    for j in JointId::all() {
+        let series = a.joint(j).unwrap();
+        let empty = series.flexion_deg.iter().all(Option::is_none);
+        // The middle phalanx keeps two of its three markers: no frame, so
+        // its PIP (child) and DIP (parent) are empty, and nothing else.
+        let needs_it = matches!(
+            j,
+            JointId::Pip(Finger::Middle) | JointId::Dip(Finger::Middle)
+        );
+        assert_eq!(empty, needs_it, "{j}");
+    }
+    // A file that lacks most of the model's markers is not its trial.
+    let mut wrong = sim.markers.clone();
+    for l in wrong.labels.iter_mut().skip(5) {
+        *l = format!("X_{l}");
+    }
+    let e = measure(&sim.truth, &wrong).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::UnknownMarker);
-    assert!(e.to_string().contains(&label), "{e}");
+    assert!(e.to_string().contains("D1_MC1"), "{e}");
 }
 
 #[test]
