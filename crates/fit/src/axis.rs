@@ -492,22 +492,7 @@ fn geometric_line(
 /// Motion that leaves the plane of rotation (a 2-DoF joint, or heavy noise) is
 /// fitted, with a warning when the planarity exceeds [`PLANARITY_WARN`].
 pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitError> {
-    let cloud = Cloud::new(t)?;
-    let alg = Algebraic::new(&cloud);
-    center::check_motion(&alg, t)?;
-    let planarity = if alg.eig[0] > 0.0 {
-        (alg.eig[2] / alg.eig[0]).max(0.0)
-    } else {
-        1.0
-    };
-    let mut warnings = Vec::new();
-    if !cloud.dropped.is_empty() {
-        warnings.push(format!(
-            "left out markers with fewer than {} samples: {}",
-            crate::MIN_FRAMES,
-            cloud.dropped.join(", ")
-        ));
-    }
+    let (cloud, alg, planarity, mut warnings) = prepare(t)?;
     let g = cloud.centroid();
     let cfs = cfs_line(&alg)?.through_nearest(&g);
     let (mut es_point, mut es_direction, mut iterations) = (None, None, None);
@@ -553,10 +538,81 @@ pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitErro
         }
     }
     .through_nearest(&g);
+    finish(
+        Fitted {
+            cloud: &cloud,
+            alg: &alg,
+            t,
+            line,
+            planarity,
+            method: opts.method,
+            refit: opts.start.is_some(),
+            es_point,
+            es_direction,
+            iterations,
+        },
+        warnings,
+    )
+}
+
+/// What [`fit_axis`] and [`fit_axis_held`] share before they fit: the
+/// samples, their spread, the planarity, and the warning for dropped markers.
+fn prepare(t: &Trajectories) -> Result<(Cloud, Algebraic, f64, Vec<String>), FitError> {
+    let cloud = Cloud::new(t)?;
+    let alg = Algebraic::new(&cloud);
+    center::check_motion(&alg, t)?;
+    let planarity = if alg.eig[0] > 0.0 {
+        (alg.eig[2] / alg.eig[0]).max(0.0)
+    } else {
+        1.0
+    };
+    let mut warnings = Vec::new();
+    if !cloud.dropped.is_empty() {
+        warnings.push(format!(
+            "left out markers with fewer than {} samples: {}",
+            crate::MIN_FRAMES,
+            cloud.dropped.join(", ")
+        ));
+    }
+    Ok((cloud, alg, planarity, warnings))
+}
+
+/// A fitted line and what the fit knows of it, for [`finish`].
+struct Fitted<'a> {
+    cloud: &'a Cloud,
+    alg: &'a Algebraic,
+    t: &'a Trajectories,
+    /// The line, relative to the cloud's origin.
+    line: Line,
+    planarity: f64,
+    method: AxisMethod,
+    /// Whether the fit started from a given axis.
+    refit: bool,
+    es_point: Option<EsReport>,
+    es_direction: Option<EsReport>,
+    iterations: Option<usize>,
+}
+
+/// What [`fit_axis`] and [`fit_axis_held`] share after they fit: the
+/// finiteness check, the direction's sign, the conditioning and planarity
+/// warnings and the residual summary.
+fn finish(f: Fitted, mut warnings: Vec<String>) -> Result<AxisFit, FitError> {
+    let Fitted {
+        cloud,
+        alg,
+        t,
+        line,
+        planarity,
+        method,
+        refit,
+        es_point,
+        es_direction,
+        iterations,
+    } = f;
     if !(line.point.iter().chain(line.dir.iter())).all(|v| v.is_finite()) {
         return Err(FitError::new(
             FitErrorKind::Numerical,
-            format!("{}: the estimate is not finite", opts.method),
+            format!("{method}: the estimate is not finite"),
         ));
     }
     let mut dir = line.dir;
@@ -585,13 +641,13 @@ pub fn fit_axis(t: &Trajectories, opts: &AxisOptions) -> Result<AxisFit, FitErro
              across the plane of rotation is weakly determined"
         ));
     }
-    let summary = summarize(&cloud, &alg, t, &line, opts.start.is_some())?;
+    let summary = summarize(cloud, alg, t, &line, refit)?;
     warnings.extend(summary.1);
     let s = summary.0;
     Ok(AxisFit {
         point: Point3::from(line.point + cloud.origin),
         direction: Unit::new_normalize(line.dir),
-        method: opts.method,
+        method,
         rms_mm: s.rms,
         markers: s.markers,
         frames_used: cloud.frames_used,
@@ -742,22 +798,7 @@ pub fn fit_axis_held(
     direction: &Unit<Vector3<f64>>,
     opts: &AxisOptions,
 ) -> Result<AxisFit, FitError> {
-    let cloud = Cloud::new(t)?;
-    let alg = Algebraic::new(&cloud);
-    center::check_motion(&alg, t)?;
-    let planarity = if alg.eig[0] > 0.0 {
-        (alg.eig[2] / alg.eig[0]).max(0.0)
-    } else {
-        1.0
-    };
-    let mut warnings = Vec::new();
-    if !cloud.dropped.is_empty() {
-        warnings.push(format!(
-            "left out markers with fewer than {} samples: {}",
-            crate::MIN_FRAMES,
-            cloud.dropped.join(", ")
-        ));
-    }
+    let (cloud, alg, planarity, warnings) = prepare(t)?;
     let g = cloud.centroid();
     let a = direction.into_inner();
     let p0 = match opts.start {
@@ -788,57 +829,21 @@ pub fn fit_axis_held(
         dir: a,
     }
     .through_nearest(&g);
-    if !line.point.iter().all(|v| v.is_finite()) {
-        return Err(FitError::new(
-            FitErrorKind::Numerical,
-            "geometric: the estimate is not finite",
-        ));
-    }
-    let mut dir = line.dir;
-    let imax = dir.iamax();
-    if dir[imax] < 0.0 {
-        dir = -dir;
-    }
-    let line = Line {
-        point: line.point,
-        dir,
-    };
-    let conditioning = if alg.eig[0] > 0.0 {
-        (alg.eig[1] / alg.eig[0]).max(0.0)
-    } else {
-        0.0
-    };
-    if planarity > PLANARITY_WARN {
-        warnings.push(format!(
-            "the motion leaves the plane of rotation (out-of-plane spread ratio {planarity:.3}, above \
-             {PLANARITY_WARN}): noise, or not a pure hinge, so the axis is an average"
-        ));
-    }
-    if conditioning < diag::CONDITIONING_WARN {
-        warnings.push(format!(
-            "poorly conditioned ({conditioning:.1e}): the arcs are short, so the axis position \
-             across the plane of rotation is weakly determined"
-        ));
-    }
-    let summary = summarize(&cloud, &alg, t, &line, opts.start.is_some())?;
-    warnings.extend(summary.1);
-    let s = summary.0;
-    Ok(AxisFit {
-        point: Point3::from(line.point + cloud.origin),
-        direction: Unit::new_normalize(line.dir),
-        method: AxisMethod::Geometric,
-        rms_mm: s.rms,
-        markers: s.markers,
-        frames_used: cloud.frames_used,
-        frames_skipped: cloud.frames_skipped,
-        rom_deg: s.rom_deg,
-        conditioning,
-        planarity,
-        es_point: None,
-        es_direction: None,
-        iterations: Some(iterations),
+    finish(
+        Fitted {
+            cloud: &cloud,
+            alg: &alg,
+            t,
+            line,
+            planarity,
+            method: AxisMethod::Geometric,
+            refit: opts.start.is_some(),
+            es_point: None,
+            es_direction: None,
+            iterations: Some(iterations),
+        },
         warnings,
-    })
+    )
 }
 
 struct AxisSummary {
