@@ -525,18 +525,12 @@ impl Measurer {
                 abduction_deg: abduction,
             });
         }
-        let mut unique = Vec::new();
-        for w in warnings {
-            if !unique.contains(&w) {
-                unique.push(w);
-            }
-        }
         Angles {
             source: data.source.clone(),
             rate_hz: data.rate_hz,
             n_frames: n,
             joints,
-            warnings: unique,
+            warnings: crate::each_once(warnings),
         }
     }
 }

@@ -40,4 +40,16 @@ pub mod virtual_hand;
 pub use error::{Error, ErrorKind};
 
 pub use handkin_fit as fit;
+
+/// Each warning once, in the order first given: warnings travel with the
+/// results, and a stage that meets the same fault twice says it once.
+pub(crate) fn each_once(warnings: impl IntoIterator<Item = String>) -> Vec<String> {
+    let mut unique: Vec<String> = Vec::new();
+    for w in warnings {
+        if !unique.contains(&w) {
+            unique.push(w);
+        }
+    }
+    unique
+}
 pub use handkin_io as io;

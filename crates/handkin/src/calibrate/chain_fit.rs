@@ -33,7 +33,7 @@ use handkin_fit::{
     JointKind, chain_markers, chain_segment_poses, fit_chain, fit_chain_pose, fit_rigid,
 };
 use handkin_io::MarkerData;
-use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -44,7 +44,10 @@ use crate::model::{
 };
 use crate::protocol::{JointModel, Protocol};
 
-use super::{CalMethod, Calibration, CalibrationOptions, ResidualSeries, calibrate_full};
+use super::{
+    CalMethod, Calibration, CalibrationOptions, ResidualSeries, calibrate_full, frame_json, vec3,
+};
+use crate::angles::frame_isometry;
 
 /// The smallest Huber threshold, mm: below it a noise-free trial's
 /// rounding would count as outliers.
@@ -148,33 +151,6 @@ fn kind(joint: JointId, protocol: &Protocol, opts: &CalibrationOptions) -> Joint
     }
 }
 
-fn p3(v: &[f64; 3]) -> Point3<f64> {
-    Point3::new(v[0], v[1], v[2])
-}
-
-fn v3(v: &[f64; 3]) -> Vector3<f64> {
-    Vector3::new(v[0], v[1], v[2])
-}
-
-fn xyz(v: &Vector3<f64>) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
-
-fn frame_iso(f: &FrameJson) -> Isometry3<f64> {
-    crate::angles::frame_isometry(f)
-}
-
-fn frame_json(pose: &Isometry3<f64>) -> FrameJson {
-    let r = pose.rotation.to_rotation_matrix();
-    let m = r.matrix();
-    FrameJson {
-        origin: xyz(&pose.translation.vector),
-        x: xyz(&m.column(0).into_owned()),
-        y: xyz(&m.column(1).into_owned()),
-        z: xyz(&m.column(2).into_owned()),
-    }
-}
-
 /// The chain at the hierarchical calibration's solution: every joint's
 /// centre and axes and every marker at the reference frame, in chain
 /// coordinates (the root's, moved to each joint's centre).
@@ -195,7 +171,7 @@ fn hierarchical_start(
         .segments
         .get(&root.seg.id())
         .and_then(|s| s.lab_from_segment.as_ref())
-        .map(frame_iso)
+        .map(frame_isometry)
         .ok_or_else(|| {
             request(format!(
                 "{}: the start has no frame for {}",
@@ -209,18 +185,22 @@ fn hierarchical_start(
         let Some(s) = hm.segments.get(&seg.id()) else {
             return Vec::new();
         };
-        let place = s.lab_from_segment.as_ref().map(frame_iso).or_else(|| {
+        let place = s.lab_from_segment.as_ref().map(frame_isometry).or_else(|| {
             let j = JointId::all().into_iter().find(|j| j.child() == seg)?;
             hm.segments
                 .get(&j.parent().id())?
                 .lab_from_segment
                 .as_ref()
-                .map(frame_iso)
+                .map(frame_isometry)
         });
         labels
             .iter()
             .map(|l| {
-                let p = s.markers.get(l).map(p3).unwrap_or_else(Point3::origin);
+                let p = s
+                    .markers
+                    .get(l)
+                    .map(|v| Point3::from(*v))
+                    .unwrap_or_else(Point3::origin);
                 place.map_or(p, |f| f * p)
             })
             .collect()
@@ -245,22 +225,23 @@ fn hierarchical_start(
             .joints
             .get(&joint.id())
             .ok_or_else(|| request(format!("{}: the start has no joint {joint}", data.source)))?;
-        let center = v3(&jj.center);
+        let center = Vector3::from(jj.center);
         origins[i] = center;
-        let flexion = Unit::new_normalize(into(&v3(&jj.axes.flexion)));
+        let flexion = Unit::new_normalize(into(&Vector3::from(jj.axes.flexion)));
         let k = kind(joint, protocol, opts);
         let cj = match k {
             JointKind::Hinge => {
                 ChainJoint::hinge(Point3::from(into(&(center - origins[parent]))), flexion)
             }
             JointKind::TwoAxis { free_beta, offset } => {
-                let abduction =
-                    Unit::new_normalize(into(&v3(&jj.axes.abduction.ok_or_else(|| {
+                let abduction = Unit::new_normalize(into(&Vector3::from(
+                    jj.axes.abduction.ok_or_else(|| {
                         request(format!(
                             "{}: the start's {joint} has no abduction axis",
                             data.source
                         ))
-                    })?)));
+                    })?,
+                )));
                 let fixed = jj
                     .quality
                     .as_ref()
@@ -928,7 +909,7 @@ fn model_file(
                     .labels
                     .iter()
                     .cloned()
-                    .zip(seg.markers.iter().map(|p| xyz(&p.coords)))
+                    .zip(seg.markers.iter().map(|p| vec3(&p.coords)))
                     .collect(),
                 lab_from_segment: Some(frame_json(&lab[i])),
             },
@@ -947,7 +928,7 @@ fn model_file(
                 }
                 .to_string()
             }),
-            center: cj.map_or([0.0; 3], |j| xyz(&j.center.coords)),
+            center: cj.map_or([0.0; 3], |j| vec3(&j.center.coords)),
             axes: cj.map_or([1.0, 0.0, 0.0, 0.0], |j| {
                 let q = j.axes.quaternion();
                 [q.w, q.i, q.j, q.k]
@@ -1000,7 +981,8 @@ fn model_file(
         let to_lab = |v: &Vector3<f64>| parent_pose.rotation * v;
         let flexion = to_lab(&flex_parent);
         let abduction = abd_parent.map(|a| to_lab(&a));
-        let distal = lab[i].rotation * centroid(&seg.markers) + lab[i].translation.vector
+        let distal = lab[i].rotation * super::centroid(&seg.markers).coords
+            + lab[i].translation.vector
             - center_lab.coords;
         let y = match abduction {
             Some(a) => (a - flexion * flexion.dot(&a)).normalize(),
@@ -1013,23 +995,23 @@ fn model_file(
         joints.insert(
             joint.id(),
             JointJson {
-                center: xyz(&center_lab.coords),
+                center: vec3(&center_lab.coords),
                 axes: AxesJson {
-                    flexion: xyz(&flexion),
-                    abduction: abduction.map(|a| xyz(&a)),
+                    flexion: vec3(&flexion),
+                    abduction: abduction.map(|a| vec3(&a)),
                 },
                 parent: joint.parent().id(),
                 child: joint.child().id(),
-                center_in_parent: xyz(&cj.center.coords),
+                center_in_parent: vec3(&cj.center.coords),
                 axes_in_parent: AxesJson {
-                    flexion: xyz(&flex_parent),
-                    abduction: abd_parent.map(|a| xyz(&a)),
+                    flexion: vec3(&flex_parent),
+                    abduction: abd_parent.map(|a| vec3(&a)),
                 },
                 functional_frame: Some(FrameJson {
-                    origin: xyz(&center_lab.coords),
-                    x: xyz(&flexion),
-                    y: xyz(&y),
-                    z: xyz(&flexion.cross(&y)),
+                    origin: vec3(&center_lab.coords),
+                    x: vec3(&flexion),
+                    y: vec3(&y),
+                    z: vec3(&flexion.cross(&y)),
                 }),
                 quality: Some(serde_json::Value::Array(vec![json!({
                     "fit": "whole chain",
@@ -1049,12 +1031,7 @@ fn model_file(
             values_mm: frame_rms(fit, observed, first[i], seg.markers.len()),
         });
     }
-    let mut unique = Vec::new();
-    for w in warnings {
-        if !unique.contains(&w) {
-            unique.push(w);
-        }
-    }
+    let unique = crate::each_once(warnings);
     let model_json = ModelJson {
         handkin_version: env!("CARGO_PKG_VERSION").to_string(),
         side: protocol.side,
@@ -1086,10 +1063,6 @@ fn model_file(
         rate_hz: data.rate_hz,
         first_frame: data.first_frame,
     }
-}
-
-fn centroid(ps: &[Point3<f64>]) -> Vector3<f64> {
-    ps.iter().map(|p| p.coords).sum::<Vector3<f64>>() / ps.len().max(1) as f64
 }
 
 /// Per frame, the RMS residual of the chain's markers `first..first + n`

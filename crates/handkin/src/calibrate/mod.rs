@@ -454,6 +454,18 @@ fn vec3(v: &Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
+/// A pose as the model file writes a frame: origin, then the x, y, z axes.
+fn frame_json(pose: &Isometry3<f64>) -> FrameJson {
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    FrameJson {
+        origin: vec3(&pose.translation.vector),
+        x: vec3(&m.column(0).into_owned()),
+        y: vec3(&m.column(1).into_owned()),
+        z: vec3(&m.column(2).into_owned()),
+    }
+}
+
 /// Orients a flexion axis so that positive rotation moves `distal` away from the dorsal side.
 fn orient_flexion(
     axis: Unit<Vector3<f64>>,
@@ -734,19 +746,13 @@ fn hierarchical(
         let labels = protocol.labels(seg);
         let seg_json = if let Some(sf) = c.frames.get(&seg) {
             let pose = c.pose0(seg);
-            let r = pose.rotation.to_rotation_matrix();
             SegmentJson {
                 markers: labels
                     .iter()
                     .cloned()
                     .zip(sf.reference.iter().map(xyz))
                     .collect(),
-                lab_from_segment: Some(FrameJson {
-                    origin: xyz(&Point3::from(pose.translation.vector)),
-                    x: vec3(&r.matrix().column(0).into_owned()),
-                    y: vec3(&r.matrix().column(1).into_owned()),
-                    z: vec3(&r.matrix().column(2).into_owned()),
-                }),
+                lab_from_segment: Some(frame_json(&pose)),
             }
         } else {
             // A one-marker segment: its marker in its parent's frame at frame 0.
@@ -768,12 +774,7 @@ fn hierarchical(
         };
         segments.insert(seg.id(), seg_json);
     }
-    let mut warnings = Vec::new();
-    for w in c.warnings {
-        if !warnings.contains(&w) {
-            warnings.push(w);
-        }
-    }
+    let warnings = crate::each_once(c.warnings);
     let model = ModelJson {
         handkin_version: env!("CARGO_PKG_VERSION").to_string(),
         side: protocol.side,
