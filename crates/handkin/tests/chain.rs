@@ -9,7 +9,11 @@
 //! truth's: that adds the reference frame's own noise, which the limits of
 //! the issue-12 table (what a plain least-squares fit reaches) absorb.
 
+mod common;
+
+use common::plain_fit_limits;
 use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
+use handkin::experiments::chain_compare::Class;
 use handkin::model::{JointId, ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
 use handkin::virtual_hand::{HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
@@ -79,20 +83,6 @@ fn lab_errors(model: &ModelJson, truth: &ModelJson) -> Vec<(JointId, f64, f64)> 
     out
 }
 
-/// The issue-12 limits (centre mm, axis deg): what a plain least-squares
-/// calibration reaches on an independent virtual hand.
-fn limits(j: JointId) -> (f64, f64) {
-    match j {
-        JointId::Wrist => (1.0, 2.0),
-        JointId::ThumbTm => (1.5, 3.0),
-        JointId::ThumbMcp => (1.5, 1.5),
-        JointId::ThumbIp => (4.0, 5.0),
-        JointId::Mcp(_) => (2.0, 3.0),
-        JointId::Pip(_) => (2.5, 1.5),
-        JointId::Dip(_) => (3.0, 4.5),
-    }
-}
-
 #[test]
 fn the_sparse_protocol_is_refused_by_the_hierarchical_calibration_and_served_by_the_chain() {
     let sim = trial(0.0, 0);
@@ -120,7 +110,7 @@ fn at_the_papers_settings_a_sparse_hand_stays_within_a_plain_fits_limits() {
         let sim = trial(1.0, seed);
         let model = calibrate(&sim.markers, &sparse, &chain()).unwrap();
         for (j, c, a) in lab_errors(&model, &sim.truth) {
-            let (c_max, a_max) = limits(j);
+            let (c_max, a_max) = plain_fit_limits(Class::of(j));
             assert!(
                 c <= c_max && a <= a_max,
                 "seed {seed} {j}: {c:.2} mm, {a:.2} deg (limits {c_max} mm, {a_max} deg)"

@@ -6,6 +6,8 @@
 //! reaches on an independent virtual hand (issue 12), not what the chain
 //! happens to give.
 
+mod common;
+
 use handkin::calibrate::CalMethod;
 use handkin::experiments::chain_compare::{
     CSV_HEADER, ChainCompareSettings, Class, Hand, METHODS, run, worst_axis_deg,
@@ -13,21 +15,10 @@ use handkin::experiments::chain_compare::{
 use handkin::model::JointId;
 use handkin::virtual_hand::Dof;
 
-/// Centre (mm) and axis (deg) limits per class, as in `tests/coupled.rs`
-/// (issue 12, item 5). There the wrist's centre limit is the larger of
-/// 1.0 mm and 1.1 times a plain least-squares centre's error on the same
-/// trial; 1.0 mm here is the stricter of the two.
-fn limits(c: Class) -> (f64, f64) {
-    match c {
-        Class::Wrist => (1.0, 2.0),
-        Class::ThumbTm => (1.5, 3.0),
-        Class::ThumbMcp => (1.5, 1.5),
-        Class::ThumbIp => (4.0, 5.0),
-        Class::FingerMcp => (2.0, 3.0),
-        Class::Pip => (2.5, 1.5),
-        Class::Dip => (3.0, 4.5),
-    }
-}
+/// The wrist's centre limit in `tests/coupled.rs` is the larger of 1.0 mm
+/// and 1.1 times a plain least-squares centre's error on the same trial;
+/// here it is the fixed 1.0 mm of `common::plain_fit_limits`, the stricter.
+use common::plain_fit_limits as limits;
 
 #[test]
 fn the_chain_stays_within_a_plain_fits_limits_on_two_coupled_trials() {

@@ -13,52 +13,18 @@
 
 use std::collections::BTreeMap;
 
+mod common;
+
+use common::plain_fit_limits as limits;
 use handkin::accuracy::{JointError, placed_errors};
 use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
+use handkin::experiments::chain_compare::Class;
 use handkin::fit::track_segment;
 use handkin::model::{JointId, ModelJson, SegmentId, Side};
 use handkin::protocol::Protocol;
 use handkin::repeatability::repeatability;
 use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
 use nalgebra::{DMatrix, DVector, Point3};
-
-/// Joint classes of the issue's tables.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-enum Class {
-    Wrist,
-    ThumbTm,
-    ThumbMcp,
-    ThumbIp,
-    FingerMcp,
-    Pip,
-    Dip,
-}
-
-fn class(j: JointId) -> Class {
-    match j {
-        JointId::Wrist => Class::Wrist,
-        JointId::ThumbTm => Class::ThumbTm,
-        JointId::ThumbMcp => Class::ThumbMcp,
-        JointId::ThumbIp => Class::ThumbIp,
-        JointId::Mcp(_) => Class::FingerMcp,
-        JointId::Pip(_) => Class::Pip,
-        JointId::Dip(_) => Class::Dip,
-    }
-}
-
-/// Centre (mm) and axis (deg) limits per class: what a plain least-squares
-/// calibration reaches on the independent virtual hand (issue 12, item 5).
-fn limits(c: Class) -> (f64, f64) {
-    match c {
-        Class::Wrist => (1.0, 2.0),
-        Class::ThumbTm => (1.5, 3.0),
-        Class::ThumbMcp => (1.5, 1.5),
-        Class::ThumbIp => (4.0, 5.0),
-        Class::FingerMcp => (2.0, 3.0),
-        Class::Pip => (2.5, 1.5),
-        Class::Dip => (3.0, 4.5),
-    }
-}
 
 /// Spread limits per class over six trials of one subject: centre (mm),
 /// flexion (deg), abduction (deg) (issue 12, item 5).
@@ -231,7 +197,7 @@ fn at_the_papers_settings_every_joint_class_stays_within_a_plain_fits_limits() {
         let t = sim.truth.joints["wrist"].center;
         let plain_mm = (plain - Point3::new(t[0], t[1], t[2])).norm();
         for (j, e) in &errors {
-            let c = class(*j);
+            let c = Class::of(*j);
             let (mut c_max, a_max) = limits(c);
             if c == Class::Wrist {
                 // The dorsum artefact moves every dorsum marker along the hand
@@ -283,7 +249,7 @@ fn six_trials_of_one_subject_repeat_within_a_plain_fits_spread() {
     }
     for j in &r.joints {
         let id = JointId::from_id(&j.joint).unwrap();
-        let (c, f, a) = spread_limits(class(id));
+        let (c, f, a) = spread_limits(Class::of(id));
         assert!(
             j.center_sd_mm <= c,
             "{}: centre spread {} mm",
