@@ -3,7 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use handkin::angles::{Angles, Measurer, TrialSide};
+use handkin::angles::Angles;
+use handkin::commands::TrialError;
 use handkin::model::{ModelJson, Side};
 use handkin::virtual_hand::Dof;
 use serde_json::{Map, Value, json};
@@ -147,42 +148,18 @@ fn angles_one(
         &handkin::prepare::model_groups(model),
     )?;
     let data = &prepared.data;
-    let measurer = Measurer::new(model, data).with_context(|| {
-        format!(
-            "handkin angles {} --model {}",
-            file.display(),
-            a.model.display()
-        )
-    })?;
-    // The side the markers show (issue 14, item 6): a model of the other
-    // hand would read flexion as extension, and abductions unrelated to the
-    // true ones.
-    let side_warning = match measurer.trial_side(model, data) {
-        TrialSide::Read(seen) if seen != model.side => {
-            anyhow::bail!(
-                "handkin angles {file}: the markers are a {seen} hand's (read from the joint centres the \
-                 trial's motion places beneath the dorsum's markers), but the model {model_path} is a \
-                 {side} hand's; measure this trial with a model calibrated on a trial of the {seen} hand \
-                 (handkin calibrate TRIAL --side {seen} --out MODEL)",
-                file = file.display(),
-                seen = side_name(seen),
-                model_path = a.model.display(),
-                side = side_name(model.side),
-            );
+    let angles = match handkin::commands::measure_trial(model, data, &a.model.display().to_string())
+    {
+        Ok(angles) => angles,
+        Err(TrialError::Refused(e)) => {
+            return Err(anyhow::Error::new(e).context(format!(
+                "handkin angles {} --model {}",
+                file.display(),
+                a.model.display()
+            )));
         }
-        TrialSide::Read(_) => None,
-        TrialSide::Unread(why) => Some(format!(
-            "{}: which hand the markers are on cannot be read from this trial, so it is not checked \
-             against the model's side ({}): {why}; make sure the trial is of the {} hand",
-            data.source,
-            side_name(model.side),
-            side_name(model.side)
-        )),
+        Err(TrialError::Side(e)) => anyhow::bail!("handkin angles {}: {e}", file.display()),
     };
-    let mut angles = measurer.measure(data);
-    if let Some(w) = side_warning {
-        angles.warnings.push(w);
-    }
     if let Some(out) = out {
         let mut csv = angles.to_csv();
         if a.trial.fill_gaps.is_some() {

@@ -4,9 +4,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use handkin::calibrate::{
-    BallCenters, CalMethod, CalibrationOptions, HingeAxes, WristAbduction, calibrate_full,
-};
+use handkin::calibrate::{BallCenters, CalMethod, CalibrationOptions, HingeAxes, WristAbduction};
+use handkin::commands::TrialError;
 use handkin::gate::Targets;
 use handkin::model::{ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
@@ -176,6 +175,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         wrist_abduction: a.wrist_abduction,
         hinge_axes: a.hinge_axes,
         ball_centers: a.ball_centers,
+        lowpass_hz: a.trial.lowpass,
     };
     if crate::batch::is_batch(&a.files, a.out_dir.as_deref()) {
         return run_batch(a, &protocol, &opts);
@@ -234,45 +234,29 @@ fn calibrate_one(
     out: Option<&Path>,
     report: Option<&Path>,
 ) -> anyhow::Result<Calibrated> {
-    let data = a.trial.prepare(
+    let data = a.trial.prepare_unfiltered(
         handkin::trial::read(file)?,
         &handkin::prepare::protocol_groups(protocol),
     )?;
-    let mut cal = calibrate_full(&data, protocol, opts)
-        .with_context(|| format!("handkin calibrate {}", file.display()))?;
     // The side the markers show (issue 14, item 6): an explicit side
     // (--side, or a protocol file's) that contradicts them is an error; the
     // built-in protocol's default side gives way to them.
-    if let Some(seen) = handkin::calibrate::side_from_geometry(&cal.model)
-        && seen != protocol.side
-    {
-        let name = |s: Side| if s == Side::Left { "left" } else { "right" };
-        if a.side.is_some() || a.protocol.is_some() {
-            anyhow::bail!(
-                "handkin calibrate {}: the markers are a {} hand's, but {} says {}; give --side {} \
-                 (or side = \"{}\" in the protocol) if the markers are right",
-                file.display(),
-                name(seen),
-                if a.side.is_some() {
-                    "--side"
-                } else {
-                    "the protocol"
-                },
-                name(protocol.side),
-                name(seen),
-                name(seen)
+    let side_said_by = if a.side.is_some() {
+        Some("--side")
+    } else if a.protocol.is_some() {
+        Some("the protocol")
+    } else {
+        None
+    };
+    let cal = match handkin::commands::calibrate_trial(&data, protocol, opts, side_said_by) {
+        Ok(cal) => cal,
+        Err(TrialError::Refused(e)) => {
+            return Err(
+                anyhow::Error::new(e).context(format!("handkin calibrate {}", file.display()))
             );
         }
-        let mut flipped = protocol.clone();
-        flipped.side = seen;
-        cal = calibrate_full(&data, &flipped, opts)
-            .with_context(|| format!("handkin calibrate {}", file.display()))?;
-        cal.model.warnings.push(format!(
-            "{}: side {} read from the markers (the built-in protocol's default is right)",
-            data.source,
-            name(seen)
-        ));
-    }
+        Err(TrialError::Side(e)) => anyhow::bail!("handkin calibrate {}: {e}", file.display()),
+    };
     let text = serde_json::to_string_pretty(&cal.model)?;
     if let Some(out) = out {
         write_atomic(out, format!("{text}\n").as_bytes())?;

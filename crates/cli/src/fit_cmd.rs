@@ -4,13 +4,17 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use handkin::calibrate::plausibility;
+use handkin::commands::{
+    es_json, frame_json, plausibility_checks, point_json as xyz, radii_json,
+    trial_warnings as all_warnings,
+};
 use handkin::joint::{FrameInfo, JointAxis, JointCenter, fit_axis_in, fit_center_in};
 use handkin_fit::{
-    AxisMethod, AxisOptions, CenterMethod, CenterOptions, DEFAULT_SEED, EsOptions, EsReport,
-    MarkerRadius, Trajectories, express_in_segment, track_segment,
+    AxisMethod, AxisOptions, CenterMethod, CenterOptions, DEFAULT_SEED, EsOptions, MarkerRadius,
+    Trajectories, express_in_segment, track_segment,
 };
 use handkin_io::MarkerData;
-use serde_json::{Value, json};
+use serde_json::json;
 
 /// What `center` and `axis` share: the file, the markers, the frame, the seed, the output form.
 #[derive(Debug, clap::Args)]
@@ -75,89 +79,6 @@ fn fitted_markers(data: &MarkerData, a: &FitArgs) -> anyhow::Result<Trajectories
     };
     let seg = track_segment(&handkin::trial::select(data, frame)?)?;
     Ok(express_in_segment(&t, &seg)?)
-}
-
-/// The plausibility checks of a single-joint fit ([`plausibility`]): the
-/// range of motion the fitted rotation shows over time, smoothed, in place
-/// of the estimator's sample-by-sample one (its warning of a short range
-/// restated on it), and warnings for markers beyond a hand's scale from the
-/// estimate and for a frame cluster that is not rigid. Gives the
-/// estimator's own range.
-fn plausibility_checks(
-    rom_deg: &mut f64,
-    warnings: &mut Vec<String>,
-    robust: Option<f64>,
-    errors: &str,
-    radii: &[MarkerRadius],
-    what: &str,
-    frame: &Option<FrameInfo>,
-) -> f64 {
-    let raw = *rom_deg;
-    if let Some(rom) = robust {
-        *rom_deg = rom;
-        plausibility::restate_rom_warning(warnings, rom, raw, errors);
-    }
-    warnings.extend(plausibility::radius_warning(radii, what));
-    if let Some(f) = frame {
-        warnings.extend(plausibility::rigid_warning(
-            &format!("the frame of {}", f.markers.join(",")),
-            f.rigid_rms_mm,
-            &format!("; the fitted {what} is expressed in it"),
-        ));
-    }
-    raw
-}
-
-fn es_json(r: &Option<EsReport>) -> Value {
-    match r {
-        Some(r) => json!({
-            "stop": r.stop.to_string(),
-            "generations": r.generations,
-            "evaluations": r.evaluations,
-            "cost": r.cost,
-        }),
-        None => Value::Null,
-    }
-}
-
-fn radii_json(m: &[MarkerRadius]) -> Value {
-    Value::Array(
-        m.iter()
-            .map(|r| {
-                json!({
-                    "label": r.label,
-                    "samples": r.samples,
-                    "mean_radius_mm": r.mean_radius_mm,
-                    "radius_sd_mm": r.radius_sd_mm,
-                })
-            })
-            .collect(),
-    )
-}
-
-fn frame_json(f: &Option<FrameInfo>, data: &MarkerData) -> Value {
-    match f {
-        Some(f) => json!({
-            "markers": f.markers,
-            "reference_frame": f.reference_frame,
-            "reference_frame_number": data.first_frame + f.reference_frame as i64,
-            "rigid_rms_mm": f.rigid_rms_mm,
-            "undefined_frames": f.undefined_frames,
-        }),
-        None => Value::Null,
-    }
-}
-
-fn xyz(p: &nalgebra::Point3<f64>) -> Value {
-    json!([p.x, p.y, p.z])
-}
-
-fn all_warnings(data: &MarkerData, fit: &[String]) -> Vec<String> {
-    data.warnings
-        .iter()
-        .map(|w| format!("{}: {w}", data.source))
-        .chain(fit.iter().cloned())
-        .collect()
 }
 
 fn print_warnings(w: &[String]) {

@@ -126,6 +126,7 @@ pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
     let opts = CalibrationOptions {
         method: a.method,
         seed: a.seed,
+        lowpass_hz: a.trial.lowpass,
         ..CalibrationOptions::default()
     };
     if let Some(n) = a.simulate {
@@ -155,7 +156,7 @@ pub fn run(a: &RepeatabilityArgs) -> anyhow::Result<()> {
             let d = handkin::trial::read(f).map_err(anyhow::Error::new);
             (
                 f.display().to_string(),
-                d.and_then(|d| a.trial.prepare(d, &groups)),
+                d.and_then(|d| a.trial.prepare_unfiltered(d, &groups)),
             )
         })
         .collect();

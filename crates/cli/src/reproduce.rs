@@ -25,7 +25,7 @@ use handkin::experiments::{
     self, Condition, DEFAULT_SEED, DEFAULT_TRIALS, Experiment, Settings, Study, StudyResult,
 };
 use handkin::model::{Finger, JointId};
-use handkin::sim::{ArtifactDirection, NoiseModel};
+use handkin::sim::{ArtifactDirection, ArtifactShape, NoiseModel};
 
 mod chain;
 mod fig9;
@@ -134,6 +134,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         noise_model: args.noise_model,
         axis_artifact: args.artifact,
         marker_scale: args.marker_scale,
+        artifact_shape: ArtifactShape::Ramp,
     };
     let threads = args
         .threads
@@ -512,6 +513,9 @@ fn settings_line(s: &Settings, exp: Experiment) -> String {
     if s.marker_scale != 1.0 {
         let _ = write!(line, ", marker scale {}", s.marker_scale);
     }
+    if s.artifact_shape != ArtifactShape::Ramp {
+        let _ = write!(line, ", artefact shape {}", shape_label(s.artifact_shape));
+    }
     line
 }
 
@@ -629,6 +633,24 @@ fn sensitivity_studies(experiments: &[Experiment], base: &Settings) -> Vec<Varia
                 }
             }
         }
+        if matches!(e, Experiment::Fig8 | Experiment::Table1) {
+            for shape in ArtifactShape::ALL {
+                if shape != base.artifact_shape {
+                    out.push(Variant {
+                        tag: format!("shape-{shape}"),
+                        label: format!("artefact {}", shape_label(shape)),
+                        choice: "artefact shape",
+                        study: Study::new(
+                            e,
+                            Settings {
+                                artifact_shape: shape,
+                                ..*base
+                            },
+                        ),
+                    });
+                }
+            }
+        }
         for scale in [0.6, 1.5] {
             out.push(Variant {
                 tag: format!("scale-{scale}"),
@@ -645,6 +667,14 @@ fn sensitivity_studies(experiments: &[Experiment], base: &Settings) -> Vec<Varia
         }
     }
     out
+}
+
+/// The artefact's time course in words.
+fn shape_label(shape: ArtifactShape) -> &'static str {
+    match shape {
+        ArtifactShape::Ramp => "0 → s (ramp)",
+        ArtifactShape::Sinusoid => "±s (sinusoid)",
+    }
 }
 
 /// What the report needs to know about the run.
@@ -1640,13 +1670,13 @@ fn report(
         s,
         "| artefact, centre | “sinusoidal function in phase with the flexion … in radial direction” | \
          s · θ(t)/RoM along centre → marker: 0 at rest, s at full flexion (our reading of the shape) | \
-         none run: the simulator has only this shape; the paper's words read as well as a sinusoid \
-         of ±s, whose errors are those of our 0 → 2s (see the summary of Fig. 8) |"
+         s · (2θ(t)/RoM − 1), a sinusoid of ±s, the paper's words read literally (Fig. 8 and \
+         Table 1, “Under the artefact ±s (sinusoid)”) |"
     );
     let _ = writeln!(
         s,
         "| artefact, axis | not said for Table 1; the Methods name artefacts “in radial direction … or perpendicular to the axis direction” | \
-         tangential: along the marker's path, perpendicular to the axis and to the radius, same time course (0 → s) | radial (from the axis); axial (along it); no other shape |"
+         tangential: along the marker's path, perpendicular to the axis and to the radius, same time course (0 → s) | radial (from the axis); axial (along it); the ±s sinusoid, as for the centre |"
     );
     let _ = writeln!(
         s,
@@ -1711,8 +1741,8 @@ fn report(
          phased sequence, one degree of freedom at a time (`HandMotion::standard`: its phases, \
          peaks and timing are ours; the paper says only “physiological-like ranges of motion \
          (70°–90°)”). The sensitivity runs vary the noise \
-         reading, the axis artefact's direction and the markers, not the motion or the \
-         artefact's shape, so no figure here shows how much those two move the results.\n"
+         reading, the axis artefact's direction and shape and the markers, not the motion, \
+         so no figure here shows how much the motion moves the results.\n"
     );
     let mut all_claims: Vec<(&str, Claim)> = results
         .iter()
@@ -1778,6 +1808,36 @@ fn report(
         let _ = writeln!(s, "{}", claims_table(&claims(r)));
         let _ = writeln!(s, "{}", limit_text(r));
         let _ = writeln!(s, "{}\n", reading(r));
+        let shapes: Vec<(&Variant, &StudyResult)> = variants
+            .iter()
+            .zip(vresults)
+            .filter(|(v, vr)| v.choice == "artefact shape" && vr.experiment == exp)
+            .collect();
+        for (v, vr) in &shapes {
+            let _ = writeln!(s, "### Under the {}\n", v.label);
+            let _ = writeln!(
+                s,
+                "The same run with the artefact s · (2θ(t)/RoM − 1), from −s at rest to +s at \
+                 full flexion (the paper's “sinusoidal function in phase with the flexion” read \
+                 as ±s), instead of s · θ(t)/RoM; same direction, seeds and everything else. Δ in \
+                 {}; {}; files `{}/sensitivity/{}_{}.*`.\n",
+                exp.unit(),
+                settings_line(&vr.settings, exp),
+                a.out.display(),
+                exp.name(),
+                v.tag
+            );
+            let _ = writeln!(s, "{}", markdown_table(vr));
+            let _ = writeln!(s, "{}", failures_text(vr));
+            let _ = writeln!(s, "Claims under the {}:\n", v.label);
+            let _ = writeln!(s, "{}", claims_table(&claims(vr)));
+            let _ = writeln!(s, "Verdicts side by side:\n");
+            let _ = writeln!(
+                s,
+                "{}",
+                verdict_matrix(r, &[(*v, *vr)], "artefact 0 → s (ramp, main run)")
+            );
+        }
     }
 
     if let Some(t) = t2 {
@@ -1806,7 +1866,12 @@ fn report(
         a.out.display()
     );
     let base_label = "default";
-    for choice in ["noise model", "axis artefact", "marker layout"] {
+    for choice in [
+        "noise model",
+        "axis artefact",
+        "artefact shape",
+        "marker layout",
+    ] {
         let _ = writeln!(s, "### {}\n", capitalise(choice));
         let _ = writeln!(s, "{}\n", choice_prose(choice));
         for r in results {
@@ -2004,7 +2069,7 @@ fn summary(results: &[StudyResult], variants: &[Variant], vresults: &[StudyResul
                     .zip([1.10, 2.04, 4.09, 15.18])
                     .map(|(&a, p)| format!("×{:.2}", delta(r, "esm", 10.0, 0.5, a) / p))
                     .collect();
-                let _ = writeln!(
+                let _ = write!(
                     s,
                     "- **Centre, radial artefact (Fig. 8).** ESM at 10°, ours/paper at artefacts of 0.1, \
                      0.5, 1 and 2 mm: {} (8b: {}). CFS suffers from the artefact (8c: {}). That CFS is \
@@ -2014,24 +2079,37 @@ fn summary(results: &[StudyResult], variants: &[Variant], vresults: &[StudyResul
                      alike: ESM's advantage is against noise, not against artefact. All of Fig. 8 (and \
                      Table 1) rests on our shape of the artefact, s · θ(t)/RoM, from 0 at rest to s at \
                      full flexion; the paper's “sinusoidal function in phase with the flexion” reads \
-                     as well as a sinusoid of ±s, s · (2θ(t)/RoM − 1), which our simulator does not \
-                     offer. That shape is ours at amplitude 2s plus a constant offset of −s along \
-                     each marker's radius, which only changes the marker's sphere radius, and every \
-                     estimator here fits the radii freely: so ±s has the errors of our 0 → 2s \
-                     conditions. Under it, 8b's 0.5 and 1 mm values are our 1 and 2 mm ones, ESM \
-                     {} and {} mm at 10° (×{:.2} and ×{:.2} the paper's 2.04 and 4.09 mm): both \
-                     outside a factor 2; its 0.1 and 2 mm values would need 0.2 and 4 mm, which we \
-                     did not run. 8b's agreement therefore depends on the shape (issue 15 reports \
-                     two of the four outside a factor 2 under ±s).",
+                     as well as a sinusoid of ±s, s · (2θ(t)/RoM − 1).",
                     ratios.join(", "),
                     v("8b"),
                     v("8c"),
                     v("8a"),
-                    cell(delta(r, "esm", 10.0, 0.5, 1.0), 0),
-                    cell(delta(r, "esm", 10.0, 0.5, 2.0), 0),
-                    delta(r, "esm", 10.0, 0.5, 1.0) / 2.04,
-                    delta(r, "esm", 10.0, 0.5, 2.0) / 4.09
                 );
+                if let Some(sr) = variant(Experiment::Fig8, "shape-sinusoid") {
+                    let w = |id: &str| verdict_of(sr, id);
+                    let sratios: Vec<String> = experiments::LEVELS_MM
+                        .iter()
+                        .zip([1.10, 2.04, 4.09, 15.18])
+                        .map(|(&a, p)| format!("×{:.2}", delta(sr, "esm", 10.0, 0.5, a) / p))
+                        .collect();
+                    let _ = write!(
+                        s,
+                        " Run under ±s (section Fig. 8, “Under the artefact ±s (sinusoid)”): ESM at \
+                         10°, ours/paper at 0.1, 0.5, 1 and 2 mm: {} (8b: {}); 8c: {}; 8a: {}. ±s is our ramp at 2s plus a constant offset of −s along \
+                         each marker's radius, which only changes its sphere radius, fitted freely \
+                         by every estimator here; measured, ESM at 10° under ±0.5 and ±1 mm gives \
+                         {} and {} mm, our ramp at 1 and 2 mm {} and {} mm.",
+                        sratios.join(", "),
+                        w("8b"),
+                        w("8c"),
+                        w("8a"),
+                        cell(delta(sr, "esm", 10.0, 0.5, 0.5), 0),
+                        cell(delta(sr, "esm", 10.0, 0.5, 1.0), 0),
+                        cell(delta(r, "esm", 10.0, 0.5, 1.0), 0),
+                        cell(delta(r, "esm", 10.0, 0.5, 2.0), 0),
+                    );
+                }
+                let _ = writeln!(s);
             }
             Experiment::Table1 => {
                 let (better, n) = count_better(r, "esm", "cfs", |_| true);
@@ -2056,11 +2134,7 @@ fn summary(results: &[StudyResult], variants: &[Variant], vresults: &[StudyResul
                      cell by cell: T1f {}. {below} of the paper's {np} ESM values are below half the \
                      precision limit of our simulation (down to {lowest:.2} of it); since without \
                      artefact the limit scales as σ/(marker distance), reaching them would take, to \
-                     first order, noise or marker distances {:.0} times more favourable than ours. \
-                     Table 1 too rests on the artefact's shape: a constant offset along the \
-                     marker's path, its radius or the axis keeps each marker on a circle about the \
-                     same axis, so under a ±s sinusoid its 0.5 and 1 mm cells would be our 1 and 2 mm \
-                     ones, and its 0.1 and 2 mm cells our 0.2 and 4 mm, which we did not run.",
+                     first order, noise or marker distances {:.0} times more favourable than ours.",
                     v("T1d"),
                     ratio_range(r, "cfs", "esm"),
                     v("T1e"),
@@ -2071,6 +2145,30 @@ fn summary(results: &[StudyResult], variants: &[Variant], vresults: &[StudyResul
                     v("T1f"),
                     1.0 / lowest
                 );
+                if let Some(sr) = variant(Experiment::Table1, "shape-sinusoid") {
+                    let w = |id: &str| verdict_of(sr, id);
+                    let (sbetter, sn) = count_better(sr, "esm", "cfs", |_| true);
+                    let _ = write!(
+                        line,
+                        " Under a ±s sinusoid instead of our 0 → s (section Table 1, “Under the \
+                         artefact ±s (sinusoid)”): T1a {}, T1b {}, T1c {}, T1d {} (CFS/ESM {}, ESM \
+                         lower in {sbetter} of {sn}), T1e {} (Δ(2 mm)/Δ(0.1 mm) ×{} for ESM), T1f {}. \
+                         For comparison with our ramp at twice the amplitude, ESM at 10°, 1 mm noise \
+                         gives {} and {}° under ±0.5 and ±1 mm, our ramp at 1 and 2 mm {} and {}°.",
+                        w("T1a"),
+                        w("T1b"),
+                        w("T1c"),
+                        w("T1d"),
+                        ratio_range(sr, "cfs", "esm"),
+                        w("T1e"),
+                        growth_range(sr, "esm"),
+                        w("T1f"),
+                        cell(delta(sr, "esm", 10.0, 1.0, 0.5), 0),
+                        cell(delta(sr, "esm", 10.0, 1.0, 1.0), 0),
+                        cell(delta(r, "esm", 10.0, 1.0, 1.0), 0),
+                        cell(delta(r, "esm", 10.0, 1.0, 2.0), 0),
+                    );
+                }
                 if let Some(ax) = variant(Experiment::Table1, "artifact-axial") {
                     let _ = write!(
                         line,
@@ -2187,6 +2285,12 @@ fn choice_prose(choice: &str) -> &'static str {
              those trials are left out of Δ, which makes Δ of that method optimistic there. \
              Centre estimates are not refused (see the error row of the table of choices)."
         }
+        "artefact shape" => {
+            "Fig. 8 and Table 1 under the paper's other reading of “sinusoidal function in phase \
+             with the flexion”: s · (2θ(t)/RoM − 1), from −s at rest to +s at full flexion, \
+             instead of our s · θ(t)/RoM; same directions, seeds and everything else. Its full \
+             tables and claims are in the sections of Fig. 8 and Table 1."
+        }
         "axis artefact" => {
             "Only Table 1 depends on it. Tangential is our default; radial moves the markers away \
              from the axis within their planes; axial moves them along the axis, the one \
@@ -2229,7 +2333,11 @@ fn print_calibrations_done(units: usize, t: Duration, threads: usize, out: &std:
 
 /// The files `handkin coverage --out` writes into the output directory, in
 /// the order the report shows them, with the command that makes each.
-const COVERAGE_FILES: [(&str, &str); 2] = [
+const COVERAGE_FILES: [(&str, &str); 3] = [
+    (
+        "coverage-varied-held-out.md",
+        "handkin coverage --vary --seeds held-out --trials 100 --out validation/coverage-varied-held-out.md",
+    ),
     (
         "coverage-noise-only.md",
         "handkin coverage --trials 100 --artifact 0 --out validation/coverage-noise-only.md",
@@ -2241,11 +2349,19 @@ const COVERAGE_FILES: [(&str, &str); 2] = [
 ];
 
 /// From a coverage table: the overall rate, and every joint's region held in
-/// fewer than 90% of trials ("index_mcp centre 86%").
+/// fewer than 90% of trials ("index_mcp centre 86%"). A varied report
+/// (`--vary`) is read from its per-joint table only.
 fn coverage_reading(text: &str) -> (Option<String>, Vec<String>) {
     let mut overall = None;
     let mut below = Vec::new();
-    for line in text.lines().filter(|l| l.starts_with("| ")) {
+    let per_joint = match text.find("### Per joint\n") {
+        Some(i) => {
+            let rest = &text[i + 1..];
+            rest.find("\n### ").map_or(rest, |j| &rest[..j])
+        }
+        None => text,
+    };
+    for line in per_joint.lines().filter(|l| l.starts_with("| ")) {
         let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
         let rate = |c: &str| c.split('%').next().and_then(|v| v.parse::<u32>().ok());
         if cells[0].contains("all regions") {

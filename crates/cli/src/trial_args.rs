@@ -110,6 +110,22 @@ impl TrialArgs {
     pub fn prepare(&self, data: MarkerData, groups: &[Vec<String>]) -> anyhow::Result<MarkerData> {
         Ok(self.prepare_full(data, groups)?.data)
     }
+
+    /// [`TrialArgs::prepare`] without the low-pass, for a calibration: it
+    /// filters the trial itself (`CalibrationOptions::lowpass_hz`, given
+    /// `--lowpass`), so that the joints' zero at frame 0 comes from the
+    /// unfiltered samples (DESIGN.md, "How is each joint's zero found?").
+    pub fn prepare_unfiltered(
+        &self,
+        data: MarkerData,
+        groups: &[Vec<String>],
+    ) -> anyhow::Result<MarkerData> {
+        let p = Preparation {
+            lowpass_hz: None,
+            ..self.preparation()?
+        };
+        Ok(prepare(data, groups, &p)?.data)
+    }
 }
 
 #[cfg(test)]

@@ -93,7 +93,7 @@ use handkin_fit::{
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use crate::sim::{ArtifactDirection, JointTrial, NoiseModel};
+use crate::sim::{ArtifactDirection, ArtifactShape, JointTrial, NoiseModel};
 
 /// The ranges of motion of every experiment, degrees.
 pub const ROMS_DEG: [f64; 5] = [10.0, 20.0, 30.0, 40.0, 90.0];
@@ -303,6 +303,8 @@ pub struct Settings {
     pub axis_artifact: ArtifactDirection,
     /// Factor applied to the marker layout ([`JointTrial::marker_scale`]).
     pub marker_scale: f64,
+    /// The artefact's time course, both experiments ([`JointTrial::artifact_shape`]).
+    pub artifact_shape: ArtifactShape,
 }
 
 impl Default for Settings {
@@ -313,6 +315,7 @@ impl Default for Settings {
             noise_model: NoiseModel::Half,
             axis_artifact: ArtifactDirection::Tangential,
             marker_scale: 1.0,
+            artifact_shape: ArtifactShape::Ramp,
         }
     }
 }
@@ -374,6 +377,7 @@ impl Study {
         JointTrial {
             noise_model: self.settings.noise_model,
             marker_scale: self.settings.marker_scale,
+            artifact_shape: self.settings.artifact_shape,
             ..base
         }
     }

@@ -289,7 +289,7 @@ pub fn center_region(
         }
         _ => Vector3::zeros(),
     };
-    Ok(ellipsoid(&centres, &bias).map(|e| CenterRegion {
+    Ok(ellipsoid(&centres, &bias, 0.0).map(|e| CenterRegion {
         ellipsoid: e,
         replicates,
         succeeded: centres.len(),

@@ -21,6 +21,7 @@ pub mod accuracy;
 pub mod angles;
 pub mod calibrate;
 pub mod chain_angles;
+pub mod commands;
 pub mod coverage;
 mod error;
 pub mod experiments;

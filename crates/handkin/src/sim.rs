@@ -35,8 +35,11 @@
 //! - [`NoiseModel::Gauss`]: normal with sd `a`.
 //!
 //! # Soft-tissue artefact
-//! A displacement in phase with flexion, `s · θ(t)/rom` (0 at rest, `s` at
-//! full flexion), of amplitude `s` mm:
+//! A displacement in phase with flexion, of amplitude `s` mm, whose time
+//! course is [`JointTrial::artifact_shape`] ([`ArtifactShape`]):
+//! [`ArtifactShape::Ramp`] (the default) `s · θ(t)/rom`, 0 at rest and `s` at
+//! full flexion; [`ArtifactShape::Sinusoid`] `s · (2θ(t)/rom − 1)`, the
+//! paper's ±s, from −`s` at rest to +`s` at full flexion. Its direction:
 //! - [`ArtifactDirection::Radial`]: along centre → marker (the CoR experiment;
 //!   for the axis experiment, along the perpendicular from the axis to the marker);
 //! - [`ArtifactDirection::Tangential`]: perpendicular to the axis and to the
@@ -55,6 +58,8 @@ use handkin_fit::{FitError, Trajectories};
 use nalgebra::{Point3, Rotation3, Unit, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+pub use crate::virtual_hand::ArtifactShape;
 
 /// How random measurement noise of amplitude `a` is drawn, per coordinate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -165,6 +170,8 @@ pub struct JointTrial {
     pub artifact_mm: f64,
     /// Its direction.
     pub artifact: ArtifactDirection,
+    /// Its time course (default [`ArtifactShape::Ramp`]).
+    pub artifact_shape: ArtifactShape,
     /// Sampling rate, Hz.
     pub rate_hz: f64,
     /// Duration, s.
@@ -185,6 +192,7 @@ impl JointTrial {
             noise_model: NoiseModel::Half,
             artifact_mm,
             artifact: ArtifactDirection::Radial,
+            artifact_shape: ArtifactShape::Ramp,
             rate_hz: 50.0,
             duration_s: 5.0,
             seed,
@@ -242,7 +250,8 @@ impl JointTrial {
                     ArtifactDirection::Tangential => Vector3::z().cross(&radial),
                     ArtifactDirection::Axial => Vector3::z(),
                 };
-                o.push(Point3::from(p + dir * (self.artifact_mm * share)));
+                let shift = self.artifact_mm * self.artifact_shape.factor(share);
+                o.push(Point3::from(p + dir * shift));
             }
         }
         out
@@ -319,6 +328,46 @@ mod tests {
         assert!((clean[0][0].coords - rest).norm() < 1e-12);
         let peak = Rotation3::from_axis_angle(&Vector3::z_axis(), 40f64.to_radians()) * rest;
         assert!(((clean[0][125].coords - peak).norm() - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn sinusoid_artefact_runs_from_minus_s_to_plus_s_and_ramp_is_unchanged() {
+        let ramp = JointTrial::axis(40.0, 0.0, 2.0, 1);
+        assert_eq!(ramp.artifact_shape, ArtifactShape::Ramp);
+        let sine = JointTrial {
+            artifact_shape: ArtifactShape::Sinusoid,
+            ..ramp
+        };
+        let (rc, sc) = (ramp.clean(), sine.clean());
+        for (m, l) in PHALANX_MARKERS.iter().enumerate() {
+            let rest = Vector3::from(*l);
+            let peak = Rotation3::from_axis_angle(&Vector3::z_axis(), 40f64.to_radians()) * rest;
+            // The tangential direction at rest and at full flexion.
+            let t_rest = Vector3::z().cross(&Vector3::new(rest.x, rest.y, 0.0).normalize());
+            let t_peak = Vector3::z().cross(&Vector3::new(peak.x, peak.y, 0.0).normalize());
+            // Ramp: 0 at rest, +s at full flexion.
+            assert!((rc[m][0].coords - rest).norm() < 1e-12);
+            assert!((rc[m][125].coords - peak - 2.0 * t_peak).norm() < 1e-9);
+            // Sinusoid: −s at rest, +s at full flexion.
+            let d0 = (sc[m][0].coords - rest).dot(&t_rest);
+            assert!(d0 < 0.0 && (d0 + 2.0).abs() < 1e-12, "{d0}");
+            assert!((sc[m][0].coords - rest + 2.0 * t_rest).norm() < 1e-12);
+            assert!((sc[m][125].coords - peak - 2.0 * t_peak).norm() < 1e-9);
+        }
+        // Ramp's displacement is exactly the one before the shape existed: s · θ/rom.
+        let radial = JointTrial::center(30.0, 0.0, 1.5, 1);
+        let flat = JointTrial {
+            artifact_mm: 0.0,
+            ..radial
+        };
+        for (a, b) in radial.clean().iter().zip(flat.clean()) {
+            for (j, (p, q)) in a.iter().zip(b).enumerate() {
+                let t = j as f64 / 50.0;
+                let phase = std::f64::consts::TAU * t / 5.0;
+                let share = 0.5 * (1.0 - phase.cos());
+                assert_eq!(p.coords, q.coords + q.coords.normalize() * (1.5 * share));
+            }
+        }
     }
 
     #[test]

@@ -25,7 +25,9 @@
 //!   0, through each segment's template placed on frame 0's noisy markers,
 //!   an error no resampling of frames can see. Each replicate places the
 //!   template at frame 0, adds Gaussian noise of the segment's own σ (from
-//!   its template fit) and fits the pose again.
+//!   its template fit) and fits the pose again; each joint's zero (the
+//!   child's rotation relative to its parent at frame 0, estimated from the
+//!   start of the trial) is redrawn with its own standard error.
 //!
 //! Half as many more replicates estimate **the bias that noise gives**:
 //! fresh Gaussian noise of the trial's own σ is added to every marker, the
@@ -53,17 +55,20 @@
 //!   larger semi-axis is the cone's half-angle. A semi-axis is at most 90°:
 //!   a cone that wide says that the data do not determine the axis.
 //!
-//! `S` is the block replicates' covariance plus `b bᵀ` (b the noise bias) and
-//! a round-off floor ([`CENTER_FLOOR_MM`], [`AXIS_FLOOR_RAD`]), so the
-//! regions bound the error, not only the spread.
+//! `S` is the block replicates' covariance plus `b bᵀ` (b the noise bias), a
+//! round-off floor ([`CENTER_FLOOR_MM`], [`AXIS_FLOOR_RAD`]) and, in a
+//! whole-hand calibration, a model-error term ([`MODEL_ERROR_MM`],
+//! [`MODEL_ERROR_DEG`]: σ² times the identity) for the errors no resampling
+//! can see, so the regions bound the error, not only the spread.
 //!
 //! A covariance needs far fewer replicates than a 95% percentile does, which
 //! is what makes the default of [`DEFAULT_REPLICATES`] affordable. The
 //! bootstrap measures the spread an estimate would show over repeated trials
 //! of this motion and the bias noise gives; it cannot see a bias common to
 //! every trial that noise does not cause (an artefact that repeats with the
-//! motion). VALIDATION.md reports the coverage reached on the virtual hand,
-//! with and without such an artefact.
+//! motion); the model-error term stands for it. VALIDATION.md and DESIGN.md
+//! ("Are the regions honest?") report the coverage reached on varied
+//! virtual hands.
 
 use handkin_fit::Trajectories;
 use nalgebra::{Matrix2, Matrix3, Point3, SymmetricEigen, Unit, Vector2, Vector3};
@@ -193,6 +198,18 @@ pub const CENTER_FLOOR_MM: f64 = 1e-6;
 /// A floor under every axis region's standard deviation, radians (round-off).
 pub const AXIS_FLOOR_RAD: f64 = 1e-8;
 
+/// The model-error term of a whole-hand calibration's centre regions: an
+/// isotropic σ per coordinate, mm, added to the bootstrap's covariance for
+/// the errors no resampling of the trial can see (a skin artefact that moves
+/// with the motion, the model's structure, a hinge centre's place along its
+/// axis). Chosen on the `tune` seeds of `handkin coverage --vary` and
+/// reported on the `held-out` ones (DESIGN.md, "Are the regions honest?").
+pub const MODEL_ERROR_MM: f64 = 0.75;
+
+/// The model-error term of a whole-hand calibration's axis cones: σ per
+/// tilt angle, degrees (as [`MODEL_ERROR_MM`]).
+pub const MODEL_ERROR_DEG: f64 = 1.0;
+
 /// Fewer successful replicates than this give no region: a covariance needs a few.
 pub const MIN_REPLICATES: usize = 10;
 
@@ -212,6 +229,11 @@ pub struct Ellipsoid {
     /// The bias that noise gives the centre, estimated by noise injection, mm
     /// (lab axes); zero when not estimated.
     pub noise_bias_mm: [f64; 3],
+    /// The model-error term in the covariance, σ per coordinate, mm
+    /// ([`MODEL_ERROR_MM`] for a whole-hand calibration; 0 for a single
+    /// centre, and in files written before it).
+    #[serde(default)]
+    pub model_error_mm: f64,
 }
 
 /// A 95% confidence cone for an axis direction: an ellipse of small angles
@@ -227,6 +249,11 @@ pub struct Cone {
     /// The size of the tilt that noise gives the axis, estimated by noise
     /// injection, degrees; zero when not estimated.
     pub noise_bias_deg: f64,
+    /// The model-error term in the covariance, σ per tilt angle, degrees
+    /// ([`MODEL_ERROR_DEG`] for a whole-hand calibration; 0 in files written
+    /// before it).
+    #[serde(default)]
+    pub model_error_deg: f64,
 }
 
 /// A joint's confidence regions (those its degrees of freedom have).
@@ -400,13 +427,20 @@ fn covariance3(points: &[Vector3<f64>]) -> Matrix3<f64> {
 
 /// The 95% ellipsoid of replicate centres (see the module docs), or `None`
 /// with fewer than [`MIN_REPLICATES`] of them.
-pub fn ellipsoid(replicates: &[Point3<f64>], bias: &Vector3<f64>) -> Option<Ellipsoid> {
+/// `model_error_mm` is the σ of an isotropic model-error term added to the
+/// covariance (0 for none; [`MODEL_ERROR_MM`] in a whole-hand calibration).
+pub fn ellipsoid(
+    replicates: &[Point3<f64>],
+    bias: &Vector3<f64>,
+    model_error_mm: f64,
+) -> Option<Ellipsoid> {
     if replicates.len() < MIN_REPLICATES {
         return None;
     }
     let pts: Vec<Vector3<f64>> = replicates.iter().map(|p| p.coords).collect();
-    let cov =
-        covariance3(&pts) + bias * bias.transpose() + Matrix3::identity() * CENTER_FLOOR_MM.powi(2);
+    let cov = covariance3(&pts)
+        + bias * bias.transpose()
+        + Matrix3::identity() * (CENTER_FLOOR_MM.powi(2) + model_error_mm.powi(2));
     let e = SymmetricEigen::new(cov);
     let mut idx = [0usize, 1, 2];
     idx.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
@@ -422,6 +456,7 @@ pub fn ellipsoid(replicates: &[Point3<f64>], bias: &Vector3<f64>) -> Option<Elli
         radius2,
         covariance_mm2: [0, 1, 2].map(|r| [0, 1, 2].map(|c| cov[(r, c)])),
         noise_bias_mm: [bias.x, bias.y, bias.z],
+        model_error_mm,
     })
 }
 
@@ -469,17 +504,22 @@ fn cone_covariance(
 }
 
 /// The 95% cone of replicate axes about `estimate` (see the module docs).
+///
+/// `model_error_deg` is the σ of an isotropic model-error term added to the
+/// tilts' covariance (0 for none; [`MODEL_ERROR_DEG`] in a whole-hand
+/// calibration).
 pub fn cone(
     estimate: &Unit<Vector3<f64>>,
     replicates: &[Vector3<f64>],
     bias: &Vector3<f64>,
+    model_error_deg: f64,
 ) -> Option<Cone> {
     let (u, v) = tangent_basis(estimate);
     let b = Vector2::new(bias.dot(&u), bias.dot(&v));
     let radius2 = prediction_radius2(2, replicates.len());
     let cov = cone_covariance(estimate, replicates)?
         + b * b.transpose()
-        + Matrix2::identity() * AXIS_FLOOR_RAD.powi(2);
+        + Matrix2::identity() * (AXIS_FLOOR_RAD.powi(2) + model_error_deg.to_radians().powi(2));
     let e = SymmetricEigen::new(cov);
     let (big, small) = if e.eigenvalues[0] >= e.eigenvalues[1] {
         (0, 1)
@@ -504,6 +544,7 @@ pub fn cone(
         semi_axes_deg: [semi(big), semi(small)],
         directions: [dir(big), dir(small)],
         noise_bias_deg: b.norm().to_degrees(),
+        model_error_deg,
     })
 }
 
@@ -643,7 +684,7 @@ mod tests {
             )
         };
         let cloud: Vec<Point3<f64>> = (0..20000).map(|_| draw(&mut rng)).collect();
-        let e = ellipsoid(&cloud, &Vector3::zeros()).unwrap();
+        let e = ellipsoid(&cloud, &Vector3::zeros(), 0.0).unwrap();
         for (k, s) in sd.iter().enumerate() {
             let want = (CHI2_3_95 * s * s).sqrt();
             assert!((e.semi_axes_mm[k] - want).abs() < 0.03 * want, "{k}: {e:?}");
@@ -654,7 +695,7 @@ mod tests {
             .count();
         let rate = inside as f64 / 4000.0;
         assert!((0.935..=0.965).contains(&rate), "{rate}");
-        assert!(ellipsoid(&cloud[..MIN_REPLICATES - 1], &Vector3::zeros()).is_none());
+        assert!(ellipsoid(&cloud[..MIN_REPLICATES - 1], &Vector3::zeros(), 0.0).is_none());
     }
 
     #[test]
@@ -673,7 +714,7 @@ mod tests {
             }
         };
         let reps: Vec<Vector3<f64>> = (0..20000).map(|_| draw(&mut rng)).collect();
-        let c = cone(&a, &reps, &Vector3::zeros()).unwrap();
+        let c = cone(&a, &reps, &Vector3::zeros(), 0.0).unwrap();
         let want = (CHI2_2_95.sqrt() * 2.0).abs();
         assert!((c.half_angle_deg - want).abs() < 0.03 * want, "{c:?}");
         let want_small = CHI2_2_95.sqrt() * 0.5;

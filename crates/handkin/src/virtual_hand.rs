@@ -265,7 +265,25 @@
 //! the dorsum markers at rest (the skin pulled distally over the knuckles),
 //! (0.998, −0.067, −0.002) in the hand frame.
 //! `s(t) ∈ [0, 1]` is the little finger's MCP flexion divided by its largest
-//! value in the motion (0 when the little finger is straight). The noise is
+//! value in the motion (0 when the little finger is straight).
+//!
+//! How the displacement follows `s(t)` is the hand's
+//! [`VirtualHand::artifact_shape`] ([`ArtifactShape`]):
+//! - [`ArtifactShape::Ramp`] (the default of every built-in hand, and of
+//!   [`VirtualHand::subject`]): `artifact_mm · s(t)`, as above: 0 at rest,
+//!   the skin pulled distally by up to `artifact_mm` as the little finger
+//!   flexes;
+//! - [`ArtifactShape::Sinusoid`]: the paper's literal ±s,
+//!   `artifact_mm · (2 s(t) − 1)`, from −`artifact_mm` (proximally) with the
+//!   little finger straight to +`artifact_mm` at its largest flexion. At rest
+//!   (frame 0) the dorsum markers are therefore displaced by −`artifact_mm`,
+//!   so the reference pose carries the artefact too, while the truth (made
+//!   from the clean markers) does not. A motion in which the little finger
+//!   never flexes has `s = 0` throughout: a constant displacement of
+//!   −`artifact_mm`.
+//!
+//! The shape changes only this factor: a hand with the default shape gives
+//! the same bits as before the option existed. The noise is
 //! drawn from ChaCha8 seeded with [`SimOptions::seed`], marker by marker and
 //! frame by frame: the same seed gives the same bits. The noise is added
 //! after mirroring.
@@ -413,6 +431,55 @@ impl LabMotion {
     }
 }
 
+/// How the dorsum artefact's displacement follows `s(t)`, the little finger's
+/// MCP flexion over its largest value (see the module docs, "Noise").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum ArtifactShape {
+    /// `artifact_mm · s(t)`: 0 at rest, `artifact_mm` distally at full flexion.
+    #[default]
+    Ramp,
+    /// `artifact_mm · (2 s(t) − 1)`: the paper's ±s, from −`artifact_mm` at
+    /// rest to +`artifact_mm` at full flexion.
+    Sinusoid,
+}
+
+impl ArtifactShape {
+    /// Both shapes, the default first.
+    pub const ALL: [ArtifactShape; 2] = [Self::Ramp, Self::Sinusoid];
+
+    /// The name used on the command line and in tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ramp => "ramp",
+            Self::Sinusoid => "sinusoid",
+        }
+    }
+
+    /// The factor of `artifact_mm` for `s ∈ [0, 1]`.
+    pub fn factor(self, s: f64) -> f64 {
+        match self {
+            Self::Ramp => s,
+            Self::Sinusoid => 2.0 * s - 1.0,
+        }
+    }
+}
+
+impl std::fmt::Display for ArtifactShape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ArtifactShape {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| format!("unknown artefact shape {s:?} (expected ramp or sinusoid)"))
+    }
+}
+
 /// A whole hand with known joints and markers.
 ///
 /// The geometry fields always describe a **right** hand in its hand frame
@@ -434,6 +501,8 @@ pub struct VirtualHand {
     pub markers: BTreeMap<SegmentId, Vec<Point3<f64>>>,
     /// The direction of the dorsum artefact, fixed in the dorsum, hand frame at rest.
     pub artifact_direction: Unit<Vector3<f64>>,
+    /// How the dorsum artefact follows the motion (default [`ArtifactShape::Ramp`]).
+    pub artifact_shape: ArtifactShape,
     /// The hand frame in the lab at frame 0 (`lab_from_hand`).
     pub lab_from_hand: Isometry3<f64>,
     /// The forearm's motion in the lab.
@@ -736,9 +805,17 @@ impl VirtualHand {
             tips,
             markers,
             artifact_direction,
+            artifact_shape: ArtifactShape::Ramp,
             lab_from_hand,
             lab_motion: LabMotion::standard(),
         }
+    }
+
+    /// The same hand with the dorsum artefact following the motion as
+    /// `shape` says (see the module docs, "Noise").
+    pub fn with_artifact_shape(mut self, shape: ArtifactShape) -> VirtualHand {
+        self.artifact_shape = shape;
+        self
     }
 
     /// The same hand with the thumb's TM abduction axis turned about the
@@ -1807,6 +1884,7 @@ pub fn simulate(
         } else {
             0.0
         };
+        let s = hand.artifact_shape.factor(s);
         let mut m = 0;
         for Placed { seg, rest, .. } in &layout {
             let p = pose[seg_index(*seg)];

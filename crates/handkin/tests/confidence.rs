@@ -5,6 +5,7 @@ use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate, calibrate_ful
 use handkin::coverage::coverage;
 use handkin::model::{JointId, Side};
 use handkin::protocol::Protocol;
+use handkin::uncertainty::{MODEL_ERROR_DEG, MODEL_ERROR_MM, prediction_radius2};
 use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
 use nalgebra::{Point3, Unit, Vector3};
 
@@ -105,35 +106,31 @@ fn without_a_bootstrap_there_are_no_regions_and_the_model_is_unchanged() {
     }
 }
 
-/// On noise-free data the lab values carry only the reference pose's bias (a
-/// quadratic over the first 0.25 s, exact up to the motion's third-order
-/// terms), which no resampling sees: a region at round-off may miss the truth
-/// by that much, mm and degrees.
-const REFERENCE_LAB_MM: f64 = 0.01;
-const REFERENCE_LAB_DEG: f64 = 0.01;
-
+/// On noise-free data the bootstrap's spread is at round-off, so each region
+/// is the model-error term alone ([`MODEL_ERROR_MM`], [`MODEL_ERROR_DEG`]):
+/// a sphere and a circular cone of that σ at the prediction radius, which
+/// hold the exact answer.
 #[test]
-fn noise_free_data_give_regions_at_round_off_that_hold_the_truth() {
+fn noise_free_data_give_regions_of_the_model_error_alone_that_hold_the_truth() {
     let sim = trial(0.0, 0.0, 13, HandMotion::standard());
     let cal = calibrate_full(&sim.markers, &protocol(), &opts(12)).unwrap();
     for j in JointId::all() {
         let (est, truth) = (&cal.model.joints[&j.id()], &sim.truth.joints[&j.id()]);
         let c = est.confidence.as_ref().unwrap();
         let e = c.center.as_ref().unwrap();
-        assert!(e.semi_axes_mm[0] < 1e-3, "{j}: {e:?}");
-        assert!(
-            e.contains(&p(est.center), &p(truth.center))
-                || (p(est.center) - p(truth.center)).norm() < REFERENCE_LAB_MM,
-            "{j}"
-        );
+        let sphere = e.radius2.sqrt() * MODEL_ERROR_MM;
+        for s in e.semi_axes_mm {
+            assert!((s - sphere).abs() < 1e-3, "{j}: {e:?}");
+        }
+        assert_eq!(e.model_error_mm, MODEL_ERROR_MM);
+        assert!(e.contains(&p(est.center), &p(truth.center)), "{j}");
         let f = c.flexion.as_ref().unwrap();
-        assert!(f.half_angle_deg < 1e-3, "{j}: {f:?}");
+        let circle = prediction_radius2(2, 12).sqrt() * MODEL_ERROR_DEG;
+        for s in f.semi_axes_deg {
+            assert!((s - circle).abs() < 1e-3, "{j}: {f:?}");
+        }
         let (ef, tf) = (v(est.axes.flexion), v(truth.axes.flexion));
-        assert!(
-            f.contains(&Unit::new_normalize(ef), &tf)
-                || ef.angle(&tf).to_degrees() < REFERENCE_LAB_DEG,
-            "{j}"
-        );
+        assert!(f.contains(&Unit::new_normalize(ef), &tf), "{j}");
     }
 }
 
@@ -294,17 +291,12 @@ fn a_left_hand_with_gaps_gets_regions_that_hold_its_truth_when_noise_free() {
         let (est, truth) = (&cal.model.joints[&j.id()], &sim.truth.joints[&j.id()]);
         let c = est.confidence.as_ref().unwrap();
         let e = c.center.as_ref().unwrap();
-        assert!(
-            e.contains(&p(est.center), &p(truth.center))
-                || (p(est.center) - p(truth.center)).norm() < REFERENCE_LAB_MM,
-            "{j}: {e:?}"
-        );
+        assert!(e.contains(&p(est.center), &p(truth.center)), "{j}: {e:?}");
         if let (Some(cone), Some(a), Some(t)) =
             (&c.abduction, est.axes.abduction, truth.axes.abduction)
         {
             assert!(
-                cone.contains(&Unit::new_normalize(v(a)), &v(t))
-                    || v(a).angle(&v(t)).to_degrees() < REFERENCE_LAB_DEG,
+                cone.contains(&Unit::new_normalize(v(a)), &v(t)),
                 "{j} abduction"
             );
         }

@@ -1,16 +1,18 @@
 //! The zero-lag low-pass filter on the virtual hand (issue 14, item 1): the
 //! per-frame angle errors against the simulated truth, without and with
-//! `lowpass 6` Hz applied to both the calibration trial and the measured one.
+//! `lowpass 6` Hz on both the calibration (`CalibrationOptions::lowpass_hz`,
+//! as `calibrate --lowpass 6` does) and the measured trial.
 //!
 //! The issue's target: every hinge's angle (PIP, DIP, thumb MCP, thumb IP)
 //! within 2° RMS of the truth, every 2-DoF angle (wrist, TM, MCP flexion and
 //! abduction) within 2.5°. It is met by the filter itself (measured with the
-//! true model, where only the markers' noise is left) but not by the whole
-//! pipeline: what remains after the filter is mostly each calibrated joint's
-//! constant offset (its reference pose and axes), which a filter cannot
-//! remove. The test asserts what was measured: the target with the true
-//! model, and the improvement with the calibrated one; it prints the joints
-//! that miss. The figures are in DESIGN.md.
+//! true model, where only the markers' noise is left). With a calibrated
+//! model what remains is mostly each joint's constant offset, its zero at
+//! frame 0, estimated from the start of the calibration trial: on the
+//! coupled motion, where every joint moves from the first frame, some
+//! one-marker DIPs miss; after a second at rest, all but at most one angle
+//! meet it. The tests assert what was measured and print the joints that
+//! miss. The figures are in DESIGN.md.
 
 use handkin::angles::{Angles, measure};
 use handkin::calibrate::{CalibrationOptions, calibrate};
@@ -28,9 +30,21 @@ const TWO_DOF_TARGET_DEG: f64 = 2.5;
 /// The paper's settings (1 mm noise drawn from U[−0.5, 0.5] mm, the 1 mm
 /// dorsum artefact), the coupled motion, 15 s at 100 Hz: 1500 frames.
 fn coupled(seed: u64) -> SimTrial {
+    coupled_after_rest(seed, 0.0)
+}
+
+/// The coupled motion after `rest_s` seconds at rest (the trial that much longer).
+fn coupled_after_rest(seed: u64, rest_s: f64) -> SimTrial {
+    let mut motion = HandMotion::coupled(seed);
+    for e in &mut motion.excursions {
+        e.start_s += rest_s;
+        e.end_s += rest_s;
+    }
+    motion.nominal_duration_s += rest_s;
     let opts = SimOptions {
         seed: 1000 + seed,
-        motion: HandMotion::coupled(seed),
+        duration_s: SimOptions::default().duration_s + rest_s,
+        motion,
         ..SimOptions::default()
     };
     simulate(
@@ -107,27 +121,48 @@ fn mean_rms(e: &[AngleError]) -> f64 {
     e.iter().map(|e| e.rms).sum::<f64>() / e.len() as f64
 }
 
-#[test]
-fn lowpass_6_hz_against_the_issues_angle_targets() {
+/// One calibration/measurement pair: the angle errors without a filter,
+/// with `lowpass 6` on both (the calibration filtering inside), with the
+/// calibration trial filtered before `calibrate` (its zero then from the
+/// filtered samples), and with the true model; and a printed report.
+struct Pair {
+    raw: Vec<AngleError>,
+    lp: Vec<AngleError>,
+    pre: Vec<AngleError>,
+    truth_raw: Vec<AngleError>,
+    truth_lp: Vec<AngleError>,
+    report: String,
+}
+
+/// Calibrates on the coupled motion `seed` after `rest_s` at rest and
+/// measures the coupled motion `seed + 1` (other noise, other motion).
+fn pair(seed: u64, rest_s: f64) -> Pair {
     let protocol = Protocol::paper42(Side::Right);
     let opts = CalibrationOptions::default();
-    // Calibrate on one trial, measure another (other noise, other motion).
-    let cal = coupled(1);
-    let sim = coupled(2);
+    let cal = coupled_after_rest(seed, rest_s);
+    let sim = coupled(seed + 1);
     let cal_lp = lowpass(&cal.markers, CUTOFF_HZ).unwrap();
     let sim_lp = lowpass(&sim.markers, CUTOFF_HZ).unwrap();
     assert!(cal_lp.warnings.is_empty() && sim_lp.warnings.is_empty());
 
     let model_raw = calibrate(&cal.markers, &protocol, &opts).unwrap();
-    let model_lp = calibrate(&cal_lp, &protocol, &opts).unwrap();
+    let opts_lp = CalibrationOptions {
+        lowpass_hz: Some(CUTOFF_HZ),
+        ..opts
+    };
+    let model_lp = calibrate(&cal.markers, &protocol, &opts_lp).unwrap();
+    let model_pre = calibrate(&cal_lp, &protocol, &opts).unwrap();
     let raw = errors(&measure(&model_raw, &sim.markers).unwrap(), &sim);
     let lp = errors(&measure(&model_lp, &sim_lp).unwrap(), &sim);
+    let pre = errors(&measure(&model_pre, &sim_lp).unwrap(), &sim);
     let truth_raw = errors(&measure(&sim.truth, &sim.markers).unwrap(), &sim);
     let truth_lp = errors(&measure(&sim.truth, &sim_lp).unwrap(), &sim);
 
-    let mut report = String::from(
-        "angle RMS error vs truth (deg; SD about the mean in brackets), 1500 frames at 100 Hz\n\
+    let mut report = format!(
+        "calibration: coupled motion {seed} after {rest_s} s at rest; measured: coupled motion {}\n\
+         angle RMS error vs truth (deg; SD about the mean in brackets), 100 Hz\n\
          joint.dof              calibrated: raw  lowpass 6 Hz | true model: raw  lowpass 6 Hz\n",
+        seed + 1
     );
     for (((r, l), tr), tl) in raw.iter().zip(&lp).zip(&truth_raw).zip(&truth_lp) {
         report.push_str(&format!(
@@ -144,7 +179,8 @@ fn lowpass_6_hz_against_the_issues_angle_targets() {
     report.push_str(&format!(
         "mean RMS: calibrated {:.2} -> {:.2}; true model {:.2} -> {:.2}\n\
          missing the target (hinge {HINGE_TARGET_DEG}, 2-DoF {TWO_DOF_TARGET_DEG}): \
-         calibrated raw [{}], lowpass [{}]; true model raw [{}], lowpass [{}]\n",
+         calibrated raw [{}], lowpass [{}]; true model raw [{}], lowpass [{}]\n\
+         filtered before calibrate (zero from the filtered samples): mean RMS {:.2}, missing [{}]\n",
         mean_rms(&raw),
         mean_rms(&lp),
         mean_rms(&truth_raw),
@@ -153,20 +189,35 @@ fn lowpass_6_hz_against_the_issues_angle_targets() {
         misses(&lp).join(", "),
         misses(&truth_raw).join(", "),
         misses(&truth_lp).join(", "),
+        mean_rms(&pre),
+        misses(&pre).join(", "),
     ));
     eprintln!("{report}");
+    Pair {
+        raw,
+        lp,
+        pre,
+        truth_raw,
+        truth_lp,
+        report,
+    }
+}
 
+#[test]
+fn lowpass_6_hz_against_the_issues_angle_targets() {
+    let p = pair(1, 0.0);
+    let report = &p.report;
     // The filter meets the target on its own: with the true model, every
     // angle is within it after the filter, and the one-marker DIPs and IP
     // (3.0–3.5° here) are not before it.
-    assert!(misses(&truth_lp).is_empty(), "{report}");
-    assert!(!misses(&truth_raw).is_empty(), "{report}");
+    assert!(misses(&p.truth_lp).is_empty(), "{report}");
+    assert!(!misses(&p.truth_raw).is_empty(), "{report}");
     // With the calibrated model, the per-frame scatter falls for every
-    // angle (measured: by a factor of 1.15, index MCP abduction, to 2.9),
-    // the mean RMS error by a third (measured: 1.94° to 1.26°), and more
-    // angles meet the target (measured: 15 of 22 without the filter, 19 with
-    // it; ring PIP, ring DIP and little DIP miss, by their offsets).
-    for (r, l) in raw.iter().zip(&lp) {
+    // angle, the mean RMS error by more than a third (measured: 1.85° to
+    // 1.17°), and fewer angles miss the target (measured: 5 of 22 without
+    // the filter, 4 with it, all one-marker DIPs: index 2.76°, middle
+    // 2.90°, ring 3.81°, little 2.19°).
+    for (r, l) in p.raw.iter().zip(&p.lp) {
         assert!(
             l.sd < r.sd,
             "{}: SD {} -> {}\n{report}",
@@ -175,6 +226,38 @@ fn lowpass_6_hz_against_the_issues_angle_targets() {
             l.sd
         );
     }
-    assert!(mean_rms(&lp) < 0.8 * mean_rms(&raw), "{report}");
-    assert!(misses(&lp).len() < misses(&raw).len(), "{report}");
+    assert!(mean_rms(&p.lp) < 0.7 * mean_rms(&p.raw), "{report}");
+    assert!(misses(&p.lp).len() < misses(&p.raw).len(), "{report}");
+    // Every angle but a one-marker DIP's meets it.
+    assert!(
+        p.lp.iter()
+            .all(|e| e.rms <= e.target() || matches!(e.joint, JointId::Dip(_))),
+        "{report}"
+    );
+}
+
+/// A calibration trial that starts at rest, as a lab's does: its zero is
+/// estimated over the still start. Measured on four pairs (calibration
+/// seeds 1, 3, 5, 7 after 1 s at rest; seed 1 is the pair the window rule's
+/// width was chosen on, DESIGN.md): 0, 2, 2 and 1 angles miss (little PIP
+/// 2.44° and DIP 3.21°; ring DIP 2.28° and little DIP 2.53°; index DIP
+/// 3.65°), all of them one-marker DIPs but one PIP; the mean RMS is 0.76°,
+/// 0.95°, 0.98° and 0.89°. The target is met by most angles, not all; the
+/// test asserts what was measured, with a margin: at most two angles miss,
+/// each by less than twice its target.
+#[test]
+fn lowpass_6_hz_after_a_still_start() {
+    for seed in [1, 3] {
+        let p = pair(seed, 1.0);
+        let report = &p.report;
+        let missing: Vec<&AngleError> = p.lp.iter().filter(|e| e.rms > e.target()).collect();
+        assert!(missing.len() <= 2, "{report}");
+        assert!(missing.iter().all(|e| e.rms < 2.0 * e.target()), "{report}");
+        assert!(mean_rms(&p.lp) < 1.1, "{report}");
+        // The calibration filtering inside keeps its zero from the
+        // unfiltered samples, and beats filtering first (measured, seeds 1,
+        // 3, 5, 7: 0.76°, 0.95°, 0.98°, 0.89° against 1.62°, 1.69°, 1.58°,
+        // 1.36°).
+        assert!(mean_rms(&p.lp) < 0.8 * mean_rms(&p.pre), "{report}");
+    }
 }

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use handkin_fit::{SegmentFrames, fit_rigid};
 use handkin_io::MarkerData;
-use nalgebra::{Isometry3, Point3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -19,13 +19,13 @@ use rayon::prelude::*;
 use crate::model::{JointId, SegmentId};
 use crate::seed::splitmix64;
 use crate::uncertainty::{
-    BootstrapInfo, JointConfidence, LEVEL, MIN_REPLICATES, block_indices, block_length, cone,
-    decorrelation_lag, ellipsoid, normal3,
+    BootstrapInfo, JointConfidence, LEVEL, MIN_REPLICATES, MODEL_ERROR_DEG, MODEL_ERROR_MM,
+    block_indices, block_length, cone, decorrelation_lag, ellipsoid, normal3,
 };
 
 use super::chain::{Solution, Solved, solve};
-use super::reference::{segment_noise_sd, window_variance_factor};
-use super::{CalMethod, Calib, CalibrationOptions, Extras, Starts};
+use super::reference::{ANCHOR, segment_noise_sd, window_variance_factor};
+use super::{CalMethod, Calib, CalibrationOptions, Extras, MarkerAtStart, Starts};
 
 /// One replicate's estimates: centre, flexion axis and abduction axis of every joint, lab at frame 0.
 type Replicate = BTreeMap<JointId, (Point3<f64>, Unit<Vector3<f64>>, Option<Unit<Vector3<f64>>>)>;
@@ -123,14 +123,51 @@ pub(super) fn run_bootstrap(
                     },
                 );
             }
+            // Each joint's zero redrawn too, from the wrist outwards: the
+            // child turned onto its (redrawn) parent by the relative rotation
+            // at frame 0, with fresh noise of that estimate's own size, and
+            // each one-marker segment's markers likewise.
+            for j in JointId::all() {
+                let (parent, child) = (j.parent(), j.child());
+                if let (Some((rel0, se)), Some(p), Some(ch)) = (
+                    c.relative0.get(&child),
+                    poses.get(&parent).copied(),
+                    poses.get(&child).copied(),
+                ) {
+                    let turn =
+                        UnitQuaternion::from_scaled_axis(normal3(&mut rng).component_mul(se));
+                    let rel = rel0 * turn;
+                    if child == ANCHOR {
+                        let r = ch.rotation * rel.inverse();
+                        poses.insert(parent, Isometry3::from_parts(p.translation, r));
+                    } else {
+                        let r = p.rotation * rel;
+                        poses.insert(child, Isometry3::from_parts(ch.translation, r));
+                    }
+                }
+            }
+            let marker0: BTreeMap<SegmentId, Vec<MarkerAtStart>> = c
+                .marker0
+                .iter()
+                .map(|(seg, ms)| {
+                    let redrawn = ms
+                        .iter()
+                        .map(|(p, se)| (p + normal3(&mut rng).component_mul(se), *se))
+                        .collect();
+                    (*seg, redrawn)
+                })
+                .collect();
             let data = resample(c.data, &idx);
             let cr = Calib {
                 data: &data,
+                raw: &data,
                 protocol: c.protocol,
                 opts: &rep_opts,
                 frames,
                 pose0: poses,
                 windows: c.windows.clone(),
+                relative0: c.relative0.clone(),
+                marker0,
                 warnings: Vec::new(),
                 replicate: true,
                 starts: Some(starts),
@@ -175,9 +212,11 @@ pub(super) fn run_bootstrap(
         confidence.insert(
             *j,
             JointConfidence {
-                center: ellipsoid(&centers, &bc),
-                flexion: cone(&est.flexion, &flex, &bf),
-                abduction: est.abduction.and_then(|a| cone(&a, &abd, &ba)),
+                center: ellipsoid(&centers, &bc, MODEL_ERROR_MM),
+                flexion: cone(&est.flexion, &flex, &bf, MODEL_ERROR_DEG),
+                abduction: est
+                    .abduction
+                    .and_then(|a| cone(&a, &abd, &ba, MODEL_ERROR_DEG)),
             },
         );
     }
@@ -221,6 +260,7 @@ fn noise_bias(
     let refit = |data: &MarkerData, frames: Option<&BTreeMap<SegmentId, SegmentFrames>>| {
         let mut cr = Calib {
             data,
+            raw: data,
             protocol: c.protocol,
             opts,
             frames: frames.cloned().unwrap_or_default(),
@@ -231,6 +271,16 @@ fn noise_bias(
             },
             windows: if frames.is_some() {
                 c.windows.clone()
+            } else {
+                BTreeMap::new()
+            },
+            relative0: if frames.is_some() {
+                c.relative0.clone()
+            } else {
+                BTreeMap::new()
+            },
+            marker0: if frames.is_some() {
+                c.marker0.clone()
             } else {
                 BTreeMap::new()
             },

@@ -96,7 +96,7 @@ use handkin_fit::{
     express_in_segment,
 };
 use handkin_io::MarkerData;
-use nalgebra::{Isometry3, Point3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
 use serde_json::Value;
 
 use crate::error::Error;
@@ -201,6 +201,11 @@ pub struct CalibrationOptions {
     pub hinge_axes: HingeAxes,
     /// Where the 2-DoF joints' centres come from.
     pub ball_centers: BallCenters,
+    /// Low-pass the trial at this cut-off, Hz, before tracking and fitting
+    /// ([`crate::filter::lowpass`]); the joints' zero at frame 0 is still
+    /// estimated from the unfiltered trial, whose noise is white (DESIGN.md,
+    /// "How is each joint's zero found?"). `None` (the default): no filter.
+    pub lowpass_hz: Option<f64>,
 }
 
 impl Default for CalibrationOptions {
@@ -214,6 +219,7 @@ impl Default for CalibrationOptions {
             wrist_abduction: WristAbduction::Fitted,
             hinge_axes: HingeAxes::Rotations,
             ball_centers: BallCenters::Poses,
+            lowpass_hz: None,
         }
     }
 }
@@ -429,7 +435,13 @@ pub fn joint_name(j: JointId) -> String {
 /// window); the stages add their warnings here, and the axis fits record
 /// where they ended.
 struct Calib<'a> {
+    /// The trial the segments are tracked in and the joints fitted to
+    /// (low-passed when `opts.lowpass_hz` asks).
     data: &'a MarkerData,
+    /// The trial before the low-pass (the same as `data` without one): the
+    /// joints' zero at frame 0 is estimated from its white noise
+    /// (`reference::start_value`).
+    raw: &'a MarkerData,
     protocol: &'a Protocol,
     opts: &'a CalibrationOptions,
     frames: BTreeMap<SegmentId, SegmentFrames>,
@@ -438,6 +450,14 @@ struct Calib<'a> {
     pose0: BTreeMap<SegmentId, Isometry3<f64>>,
     /// Each tracked segment's reference window, frames.
     windows: BTreeMap<SegmentId, usize>,
+    /// Each tracked child's rotation relative to its parent at frame 0,
+    /// estimated from the joint's motion (`reference::start_value`), and the
+    /// standard errors of its rotation vector's components, rad (a turn
+    /// applied on the right).
+    relative0: BTreeMap<SegmentId, (UnitQuaternion<f64>, Vector3<f64>)>,
+    /// Each one-marker segment's markers in the parent's frame at frame 0,
+    /// with their standard errors per coordinate, mm.
+    marker0: BTreeMap<SegmentId, Vec<MarkerAtStart>>,
     warnings: Vec<String>,
     /// A bootstrap replicate: no residual series or gate checks.
     replicate: bool,
@@ -447,6 +467,10 @@ struct Calib<'a> {
     /// The axis fits of this run, recorded for [`Calib::starts`].
     record: std::sync::Mutex<Starts>,
 }
+
+/// A one-marker segment's marker in its parent's frame at frame 0, and the
+/// standard error of each coordinate, mm.
+type MarkerAtStart = (Point3<f64>, Vector3<f64>);
 
 /// Axis fits by joint and fit, in the parent's frame.
 type Starts = BTreeMap<(JointId, String), (Point3<f64>, Unit<Vector3<f64>>)>;
@@ -600,7 +624,18 @@ impl Calib<'_> {
             let pose = self.pose0(seg);
             return sf.reference.iter().map(|p| pose * p).collect();
         }
-        // A one-marker segment: its marker smoothed over its parent's window.
+        // A one-marker segment: its markers in the parent's frame at frame 0,
+        // from the joint's motion; else smoothed over its parent's window.
+        if let Some(at0) = self.marker0.get(&seg) {
+            let parent = JointId::all()
+                .into_iter()
+                .find(|j| j.child() == seg)
+                .map(JointId::parent);
+            if let Some(parent) = parent {
+                let pose = self.pose0(parent);
+                return at0.iter().map(|(p, _)| pose * p).collect();
+            }
+        }
         let window = JointId::all()
             .into_iter()
             .find(|j| j.child() == seg)
@@ -663,10 +698,15 @@ pub fn calibrate_full(
         .map(|s| protocol.labels(s))
         .collect();
     trial::check_hand_scale(data, &segments)?;
+    let filtered = match opts.lowpass_hz {
+        Some(hz) => Some(crate::filter::lowpass(data, hz)?),
+        None => None,
+    };
+    let fit = filtered.as_ref().unwrap_or(data);
     let mut cal = if opts.method == CalMethod::Chain {
-        chain_fit::calibrate_chain(data, protocol, opts)?
+        chain_fit::calibrate_chain(fit, protocol, opts)?
     } else {
-        hierarchical(data, protocol, opts)?
+        hierarchical(fit, data, protocol, opts)?
     };
     if let Some(side) = side_from_geometry(&cal.model)
         && side != protocol.side
@@ -695,6 +735,7 @@ pub fn calibrate_full(
 /// The hierarchical calibration (the paper's), after the checks of [`calibrate_full`].
 fn hierarchical(
     data: &MarkerData,
+    raw: &MarkerData,
     protocol: &Protocol,
     opts: &CalibrationOptions,
 ) -> Result<Calibration, Error> {
@@ -715,11 +756,14 @@ fn hierarchical(
     }
     let mut c = Calib {
         data,
+        raw,
         protocol,
         opts,
         frames: BTreeMap::new(),
         pose0: BTreeMap::new(),
         windows: BTreeMap::new(),
+        relative0: BTreeMap::new(),
+        marker0: BTreeMap::new(),
         warnings: data
             .warnings
             .iter()

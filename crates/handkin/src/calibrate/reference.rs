@@ -14,12 +14,13 @@
 use std::collections::BTreeMap;
 
 use handkin_fit::{SegmentFrames, fit_rigid, track_segment};
-use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
 use crate::error::{Error, ErrorKind};
 use crate::model::{JointId, SegmentId};
 use crate::protocol::min_markers;
+use crate::trial;
 
 use super::{Calib, joint_name};
 
@@ -91,7 +92,95 @@ impl Calib<'_> {
             self.windows.insert(seg, window);
             self.frames.insert(seg, frames);
         }
+        self.align_reference_poses();
         Ok(())
+    }
+
+    /// Each joint's pose at frame 0, the zero of its angles, from the
+    /// joint's own motion (DESIGN.md, "How is each joint's zero found?"):
+    /// for a child with a technical frame, its rotation relative to the
+    /// parent; for a one-marker child, its marker in the parent's frame. Each
+    /// is estimated at frame 0 from its series over the start of the
+    /// unfiltered trial ([`start_value`]). Then the reference poses are made
+    /// to agree with those rotations: the dorsum ([`ANCHOR`]) keeps its own,
+    /// the forearm is turned onto it and every other segment onto its parent,
+    /// from the wrist outwards (each keeps its own origin).
+    fn align_reference_poses(&mut self) {
+        let rate = self.data.rate_hz;
+        // Only the start is needed: the longest window, and a little more.
+        let span = ((JOINT_WINDOWS_S[JOINT_WINDOWS_S.len() - 1] * rate).ceil() as usize + 2)
+            .min(self.raw.n_frames());
+        let raw: BTreeMap<SegmentId, Vec<Option<Isometry3<f64>>>> = self
+            .frames
+            .keys()
+            .map(|seg| (*seg, self.raw_frames(*seg, span)))
+            .collect();
+        for joint in JointId::all() {
+            let (parent, child) = (joint.parent(), joint.child());
+            let Some(pf) = raw.get(&parent) else {
+                continue;
+            };
+            if let Some(cf) = raw.get(&child) {
+                let rel: Vec<Option<UnitQuaternion<f64>>> = pf
+                    .iter()
+                    .zip(cf)
+                    .map(|(p, c)| match (p, c) {
+                        (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
+                        _ => None,
+                    })
+                    .collect();
+                let Some(Some(r0)) = rel.first().copied() else {
+                    continue;
+                };
+                let series: Vec<Option<Vector3<f64>>> = rel
+                    .iter()
+                    .map(|r| r.map(|r| (r0.inverse() * r).scaled_axis()))
+                    .collect();
+                let Some(start) = start_value(&series, rate) else {
+                    continue;
+                };
+                let rel0 = r0 * UnitQuaternion::from_scaled_axis(start.value);
+                let (p0, c0) = (self.pose0(parent), self.pose0(child));
+                // The dorsum is the anchor: the forearm is turned onto it,
+                // every other child onto its parent.
+                let (moved, pose) = if child == ANCHOR {
+                    (
+                        parent,
+                        Isometry3::from_parts(p0.translation, c0.rotation * rel0.inverse()),
+                    )
+                } else {
+                    (
+                        child,
+                        Isometry3::from_parts(c0.translation, p0.rotation * rel0),
+                    )
+                };
+                self.pose0.insert(moved, pose);
+                self.relative0.insert(child, (rel0, start.se));
+            } else {
+                let mut at0 = Vec::new();
+                for label in self.protocol.labels(child) {
+                    let Some(i) = self.raw.marker_index(&label) else {
+                        continue;
+                    };
+                    let series: Vec<Option<Vector3<f64>>> = self
+                        .raw
+                        .trajectory(i)
+                        .iter()
+                        .zip(pf)
+                        .map(|(m, f)| match (m, f) {
+                            (Some(m), Some(f)) => Some(f.inverse_transform_point(m).coords),
+                            _ => None,
+                        })
+                        .collect();
+                    if let Some(start) = start_value(&series, rate) {
+                        at0.push((Point3::from(start.value), start.se));
+                    }
+                }
+                if !at0.is_empty() {
+                    self.marker0.insert(child, at0);
+                }
+            }
+        }
     }
 
     /// One segment's technical frames, reference window and reference pose.
@@ -139,13 +228,44 @@ impl Calib<'_> {
             warning,
         })
     }
+
+    /// A tracked segment's technical frames over the first `span` frames of
+    /// the unfiltered trial (`Calib::raw`): its template fitted to the raw
+    /// markers, or the tracked frames themselves when the trial was not filtered.
+    fn raw_frames(&self, seg: SegmentId, span: usize) -> Vec<Option<Isometry3<f64>>> {
+        let sf = &self.frames[&seg];
+        if std::ptr::eq(self.raw, self.data) {
+            return sf.lab_from_segment.iter().take(span).copied().collect();
+        }
+        let labels = self.protocol.labels(seg);
+        let Ok(t) = trial::select(self.raw, &labels) else {
+            return vec![None; span];
+        };
+        (0..span)
+            .map(|k| {
+                let at: Vec<Option<Point3<f64>>> = t
+                    .samples()
+                    .iter()
+                    .map(|m| m.get(k).copied().flatten())
+                    .collect();
+                fit_rigid(&sf.reference, &at)
+            })
+            .collect()
+    }
 }
+
+/// The segment whose reference pose stays its own when each joint's zero
+/// is applied ([`Calib::align_reference_poses`]): the dorsum, the parent of
+/// every finger and of the thumb, with the widest of the hand's marker
+/// clusters. The forearm is turned onto it, every other segment onto its
+/// parent.
+pub(super) const ANCHOR: SegmentId = SegmentId::Dorsum;
 
 /// What [`Calib::track_one`] gives for one segment.
 struct Tracked {
     frames: SegmentFrames,
     window: usize,
-    pose0: Option<nalgebra::Isometry3<f64>>,
+    pose0: Option<Isometry3<f64>>,
     warning: Option<String>,
 }
 
@@ -336,6 +456,127 @@ pub(super) fn smoothed_at_start(
         }
         None => samples.first().copied().flatten(),
     }
+}
+
+/// The candidate lengths of the window over which a joint's pose at frame 0
+/// is estimated from its own motion, s ([`start_value`]): longer than
+/// [`REFERENCE_WINDOWS_S`], since a joint's relative motion is slower and
+/// smoother than its markers' paths in the lab.
+pub const JOINT_WINDOWS_S: [f64; 10] = [0.1, 0.14, 0.2, 0.28, 0.4, 0.56, 0.8, 1.12, 1.6, 2.24];
+
+/// The median of χ² with one degree of freedom.
+const CHI2_1_MEDIAN: f64 = 0.454_936_423_119_572_8;
+
+/// σ of each component of a series' white noise, from its sixth
+/// differences (binomial weights 1, −6, 15, −20, 15, −6, 1: variance 924σ²
+/// for white noise; a smooth motion adds only its sixth derivative × Δt⁶,
+/// nothing at motion-capture rates, so noise-free data give σ ≈ 0): the
+/// median of their squares, over 924 times the median of χ²₁, so that a few
+/// outliers do not count. Per component, since a technical frame's rotation
+/// is noisier about some directions than others. NaN with no seven
+/// consecutive samples.
+fn series_noise_sd(series: &[Option<Vector3<f64>>]) -> Vector3<f64> {
+    const WEIGHTS: [f64; 7] = [1.0, -6.0, 15.0, -20.0, 15.0, -6.0, 1.0];
+    let mut d2: [Vec<f64>; 3] = Default::default();
+    for w in series.windows(WEIGHTS.len()) {
+        if w.iter().all(Option::is_some) {
+            let sixth: Vector3<f64> = w
+                .iter()
+                .zip(WEIGHTS)
+                .filter_map(|(x, c)| x.map(|x| x * c))
+                .sum();
+            for (i, v) in d2.iter_mut().enumerate() {
+                v.push(sixth[i] * sixth[i]);
+            }
+        }
+    }
+    Vector3::from_fn(|i, _| {
+        let v = &mut d2[i];
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2] / (924.0 * CHI2_1_MEDIAN)).sqrt()
+    })
+}
+
+/// A series' value at frame 0, estimated from its start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct StartValue {
+    /// The estimate.
+    pub value: Vector3<f64>,
+    /// Its standard error, per component (from the series' own noise).
+    pub se: Vector3<f64>,
+    /// The window it was fitted over, frames.
+    pub window: usize,
+}
+
+/// How many standard errors each window's interval spans in the
+/// intersection-of-confidence-intervals rule of [`start_value`].
+pub const ICI_GAMMA: f64 = 1.0;
+
+/// `series` at frame 0 (which must be present): the value at frame 0 of the
+/// least-squares quadratic in time over a window at the start, its length
+/// chosen among [`JOINT_WINDOWS_S`] by the intersection of confidence
+/// intervals (Goldenshluger and Nemirovski 1997; Katkovnik 1999): each
+/// window's estimate gives the interval ± [`ICI_GAMMA`] standard errors per
+/// component (σ from [`series_noise_sd`]), and the longest window whose
+/// interval still meets those of every shorter one is taken, frame 0 alone
+/// (± Γσ) being the shortest. A longer window
+/// averages more noise away; once its quadratic no longer follows the
+/// motion, its estimate leaves the shorter windows' intervals. Frame 0
+/// itself when no window has four samples, or the series has no noise
+/// (noise-free data keep their exact start).
+pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Option<StartValue> {
+    let first = (*series.first()?)?;
+    let sd = series_noise_sd(series);
+    let mut best = StartValue {
+        value: first,
+        se: sd.map(|x| if x.is_finite() { x } else { 0.0 }),
+        window: 1,
+    };
+    // A component without noise (σ = 0: noise-free data, or a component
+    // that stays put, as a hinge's unused second angle) keeps a zero-width
+    // interval, widened only by round-off.
+    let noisy = sd.iter().all(|x| x.is_finite()) && sd.iter().any(|x| *x > 0.0);
+    if !(noisy && rate_hz.is_finite() && rate_hz > 0.0) {
+        return Some(best);
+    }
+    let slack = |v: &Vector3<f64>| v.map(|x| 1e-12 * (1.0 + x.abs()));
+    let n = series.len();
+    // Frame 0 alone is the first window: a quadratic that is biased already
+    // over the shortest window leaves its interval.
+    let (mut lo, mut hi) = (
+        first - sd * ICI_GAMMA - slack(&first),
+        first + sd * ICI_GAMMA + slack(&first),
+    );
+    for secs in JOINT_WINDOWS_S {
+        let w = ((secs * rate_hz).round() as usize).min(n);
+        if w <= best.window {
+            continue;
+        }
+        let ks: Vec<usize> = (0..w).filter(|&k| series[k].is_some()).collect();
+        let Some(weights) = endpoint_weights(&ks) else {
+            continue;
+        };
+        let value: Vector3<f64> = ks
+            .iter()
+            .zip(&weights)
+            .filter_map(|(&k, wk)| series[k].map(|v| v * *wk))
+            .sum();
+        let se = sd * weights.iter().map(|x| x * x).sum::<f64>().sqrt();
+        lo = lo.sup(&(value - se * ICI_GAMMA - slack(&value)));
+        hi = hi.inf(&(value + se * ICI_GAMMA + slack(&value)));
+        if (0..3).any(|i| lo[i] > hi[i]) {
+            break;
+        }
+        best = StartValue {
+            value,
+            se,
+            window: w,
+        };
+    }
+    Some(best)
 }
 
 /// The variance of [`smoothed_at_start`] over a full window, as a fraction of
