@@ -9,9 +9,11 @@
 //! true model, where only the markers' noise is left). With a calibrated
 //! model what remains is mostly each joint's constant offset, its zero at
 //! frame 0, estimated from the start of the calibration trial: on the
-//! coupled motion, where every joint moves from the first frame, some
-//! one-marker DIPs miss; after a second at rest, all but at most one angle
-//! meet it. The tests assert what was measured and print the joints that
+//! coupled motion, where every joint moves from the first frame, every angle
+//! of the main pair meets it, and at most one angle of each of three more
+//! pairs does not;
+//! after a second at rest, every angle of four pairs meets it. The tests
+//! assert what was measured and print the joints that
 //! miss. The figures are in DESIGN.md.
 
 use handkin::angles::{Angles, measure};
@@ -213,10 +215,9 @@ fn lowpass_6_hz_against_the_issues_angle_targets() {
     assert!(misses(&p.truth_lp).is_empty(), "{report}");
     assert!(!misses(&p.truth_raw).is_empty(), "{report}");
     // With the calibrated model, the per-frame scatter falls for every
-    // angle, the mean RMS error by more than a third (measured: 1.85° to
-    // 1.17°), and fewer angles miss the target (measured: 5 of 22 without
-    // the filter, 4 with it, all one-marker DIPs: index 2.76°, middle
-    // 2.90°, ring 3.81°, little 2.19°).
+    // angle, the mean RMS error by more than half (measured: 1.69° to
+    // 0.75°), and every angle meets the target (measured: 5 of 22 miss
+    // without the filter, none with it; the worst, ring DIP, 1.68°).
     for (r, l) in p.raw.iter().zip(&p.lp) {
         assert!(
             l.sd < r.sd,
@@ -226,38 +227,45 @@ fn lowpass_6_hz_against_the_issues_angle_targets() {
             l.sd
         );
     }
-    assert!(mean_rms(&p.lp) < 0.7 * mean_rms(&p.raw), "{report}");
-    assert!(misses(&p.lp).len() < misses(&p.raw).len(), "{report}");
-    // Every angle but a one-marker DIP's meets it.
-    assert!(
-        p.lp.iter()
-            .all(|e| e.rms <= e.target() || matches!(e.joint, JointId::Dip(_))),
-        "{report}"
-    );
+    assert!(mean_rms(&p.lp) < 0.5 * mean_rms(&p.raw), "{report}");
+    assert!(!misses(&p.raw).is_empty(), "{report}");
+    assert!(misses(&p.lp).is_empty(), "{report}");
+}
+
+/// Three more pairs on the coupled motion, which moves every joint from the
+/// first frame (calibration seeds 3, 5 and 7, measured on 4, 6 and 8):
+/// measured, the thumb IP misses on seeds 3 and 7 (3.08° and 2.03°), nothing
+/// on seed 5; the mean RMS is 0.98°, 0.81° and 0.88°. The test asserts that,
+/// with a margin: at most one angle misses, by less than twice its target,
+/// and the mean stays below 1.1°.
+#[test]
+fn lowpass_6_hz_on_more_coupled_motions() {
+    for seed in [3, 5, 7] {
+        let p = pair(seed, 0.0);
+        let report = &p.report;
+        let missing: Vec<&AngleError> = p.lp.iter().filter(|e| e.rms > e.target()).collect();
+        assert!(missing.len() <= 1, "{report}");
+        assert!(missing.iter().all(|e| e.rms < 2.0 * e.target()), "{report}");
+        assert!(mean_rms(&p.lp) < 1.1, "{report}");
+    }
 }
 
 /// A calibration trial that starts at rest, as a lab's does: its zero is
-/// estimated over the still start. Measured on four pairs (calibration
-/// seeds 1, 3, 5, 7 after 1 s at rest; seed 1 is the pair the window rule's
-/// width was chosen on, DESIGN.md): 0, 2, 2 and 1 angles miss (little PIP
-/// 2.44° and DIP 3.21°; ring DIP 2.28° and little DIP 2.53°; index DIP
-/// 3.65°), all of them one-marker DIPs but one PIP; the mean RMS is 0.76°,
-/// 0.95°, 0.98° and 0.89°. The target is met by most angles, not all; the
-/// test asserts what was measured, with a margin: at most two angles miss,
-/// each by less than twice its target.
+/// estimated over the still start, where the quadratic from rest of
+/// `start_value` has a quarter of the full quadratic's variance. Measured on
+/// four pairs (calibration seeds 1, 3, 5, 7 after 1 s at rest, measured on
+/// seeds 2, 4, 6, 8): every angle meets the target on all four, and the mean
+/// RMS is 0.65°, 0.66°, 0.68° and 0.69°.
 #[test]
 fn lowpass_6_hz_after_a_still_start() {
-    for seed in [1, 3] {
+    for seed in [1, 3, 5, 7] {
         let p = pair(seed, 1.0);
         let report = &p.report;
-        let missing: Vec<&AngleError> = p.lp.iter().filter(|e| e.rms > e.target()).collect();
-        assert!(missing.len() <= 2, "{report}");
-        assert!(missing.iter().all(|e| e.rms < 2.0 * e.target()), "{report}");
-        assert!(mean_rms(&p.lp) < 1.1, "{report}");
+        assert!(misses(&p.lp).is_empty(), "{report}");
+        assert!(mean_rms(&p.lp) < 0.8, "{report}");
         // The calibration filtering inside keeps its zero from the
-        // unfiltered samples, and beats filtering first (measured, seeds 1,
-        // 3, 5, 7: 0.76°, 0.95°, 0.98°, 0.89° against 1.62°, 1.69°, 1.58°,
-        // 1.36°).
-        assert!(mean_rms(&p.lp) < 0.8 * mean_rms(&p.pre), "{report}");
+        // unfiltered samples, and beats filtering first (measured: 0.65°,
+        // 0.66°, 0.68°, 0.69° against 1.62°, 1.69°, 1.58°, 1.36°).
+        assert!(mean_rms(&p.lp) < 0.6 * mean_rms(&p.pre), "{report}");
     }
 }

@@ -24,7 +24,7 @@ use crate::uncertainty::{
 };
 
 use super::chain::{Solution, Solved, solve};
-use super::reference::{ANCHOR, segment_noise_sd, window_variance_factor};
+use super::reference::{aligned_pose, segment_noise_sd, window_variance_factor};
 use super::{CalMethod, Calib, CalibrationOptions, Extras, MarkerAtStart, Starts};
 
 /// One replicate's estimates: centre, flexion axis and abduction axis of every joint, lab at frame 0.
@@ -136,14 +136,8 @@ pub(super) fn run_bootstrap(
                 ) {
                     let turn =
                         UnitQuaternion::from_scaled_axis(normal3(&mut rng).component_mul(se));
-                    let rel = rel0 * turn;
-                    if child == ANCHOR {
-                        let r = ch.rotation * rel.inverse();
-                        poses.insert(parent, Isometry3::from_parts(p.translation, r));
-                    } else {
-                        let r = p.rotation * rel;
-                        poses.insert(child, Isometry3::from_parts(ch.translation, r));
-                    }
+                    let (moved, pose) = aligned_pose((parent, &p), (child, &ch), &(rel0 * turn));
+                    poses.insert(moved, pose);
                 }
             }
             let marker0: BTreeMap<SegmentId, Vec<MarkerAtStart>> = c

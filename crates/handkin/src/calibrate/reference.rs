@@ -121,14 +121,7 @@ impl Calib<'_> {
                 continue;
             };
             if let Some(cf) = raw.get(&child) {
-                let rel: Vec<Option<UnitQuaternion<f64>>> = pf
-                    .iter()
-                    .zip(cf)
-                    .map(|(p, c)| match (p, c) {
-                        (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
-                        _ => None,
-                    })
-                    .collect();
+                let rel = relative_rotations_of(pf, cf);
                 let Some(Some(r0)) = rel.first().copied() else {
                     continue;
                 };
@@ -141,19 +134,7 @@ impl Calib<'_> {
                 };
                 let rel0 = r0 * UnitQuaternion::from_scaled_axis(start.value);
                 let (p0, c0) = (self.pose0(parent), self.pose0(child));
-                // The dorsum is the anchor: the forearm is turned onto it,
-                // every other child onto its parent.
-                let (moved, pose) = if child == ANCHOR {
-                    (
-                        parent,
-                        Isometry3::from_parts(p0.translation, c0.rotation * rel0.inverse()),
-                    )
-                } else {
-                    (
-                        child,
-                        Isometry3::from_parts(c0.translation, p0.rotation * rel0),
-                    )
-                };
+                let (moved, pose) = aligned_pose((parent, &p0), (child, &c0), &rel0);
                 self.pose0.insert(moved, pose);
                 self.relative0.insert(child, (rel0, start.se));
             } else {
@@ -261,6 +242,28 @@ impl Calib<'_> {
 /// parent.
 pub(super) const ANCHOR: SegmentId = SegmentId::Dorsum;
 
+/// The reference poses of `parent` and `child` made to agree with the
+/// child's rotation `rel` relative to the parent at frame 0, by the
+/// [`ANCHOR`] rule: when the child is the anchor, its parent is turned onto
+/// it; otherwise the child is turned onto its parent. The segment turned
+/// keeps its origin. Gives that segment and its new pose.
+pub(super) fn aligned_pose(
+    (parent, parent_pose): (SegmentId, &Isometry3<f64>),
+    (child, child_pose): (SegmentId, &Isometry3<f64>),
+    rel: &UnitQuaternion<f64>,
+) -> (SegmentId, Isometry3<f64>) {
+    if child == ANCHOR {
+        let turned = child_pose.rotation * rel.inverse();
+        (
+            parent,
+            Isometry3::from_parts(parent_pose.translation, turned),
+        )
+    } else {
+        let turned = parent_pose.rotation * rel;
+        (child, Isometry3::from_parts(child_pose.translation, turned))
+    }
+}
+
 /// What [`Calib::track_one`] gives for one segment.
 struct Tracked {
     frames: SegmentFrames,
@@ -275,10 +278,17 @@ pub(super) fn relative_rotations(
     parent: &SegmentFrames,
     child: &SegmentFrames,
 ) -> Vec<Option<UnitQuaternion<f64>>> {
+    relative_rotations_of(&parent.lab_from_segment, &child.lab_from_segment)
+}
+
+/// [`relative_rotations`] of two series of poses in the lab.
+fn relative_rotations_of(
+    parent: &[Option<Isometry3<f64>>],
+    child: &[Option<Isometry3<f64>>],
+) -> Vec<Option<UnitQuaternion<f64>>> {
     parent
-        .lab_from_segment
         .iter()
-        .zip(&child.lab_from_segment)
+        .zip(child)
         .map(|(p, c)| match (p, c) {
             (Some(p), Some(c)) => Some(p.rotation.inverse() * c.rotation),
             _ => None,
@@ -512,25 +522,70 @@ pub(super) struct StartValue {
 }
 
 /// How many standard errors each window's interval spans in the
-/// intersection-of-confidence-intervals rule of [`start_value`].
+/// intersection-of-confidence-intervals rule of [`start_value`], for the
+/// full quadratic.
 pub const ICI_GAMMA: f64 = 1.0;
 
-/// `series` at frame 0 (which must be present): the value at frame 0 of the
-/// least-squares quadratic in time over a window at the start, its length
-/// chosen among [`JOINT_WINDOWS_S`] by the intersection of confidence
-/// intervals (Goldenshluger and Nemirovski 1997; Katkovnik 1999): each
-/// window's estimate gives the interval ± [`ICI_GAMMA`] standard errors per
-/// component (σ from [`series_noise_sd`]), and the longest window whose
-/// interval still meets those of every shorter one is taken, frame 0 alone
-/// (± Γσ) being the shortest. A longer window
-/// averages more noise away; once its quadratic no longer follows the
-/// motion, its estimate leaves the shorter windows' intervals. Frame 0
-/// itself when no window has four samples, or the series has no noise
-/// (noise-free data keep their exact start).
+/// The same for the quadratic from rest (no linear term) of [`start_value`].
+pub const REST_ICI_GAMMA: f64 = 1.0;
+
+/// The quadratic from rest is kept when it lies within this many of the
+/// full quadratic's standard errors of the full quadratic's estimate, in
+/// every component ([`start_value`]).
+pub const REST_ACCEPT_SE: f64 = 2.0;
+
+/// The half-width of frame 0's own interval in [`ici_start`], in its noise's σ.
+pub const FRAME0_SE: f64 = 3.0;
+
+/// The curve fitted over a window at the start by [`start_value`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StartCurve {
+    /// a + b·t + c·t²: any smooth motion.
+    Quadratic,
+    /// a + c·t²: a motion that starts from rest (zero velocity at frame 0).
+    FromRest,
+}
+
+impl StartCurve {
+    /// Weights `w` over the frames `ks` such that Σ wᵢ yᵢ is the value at
+    /// frame 0 of the least-squares curve through the samples yᵢ; `None`
+    /// with fewer than four frames.
+    fn endpoint_weights(self, ks: &[usize]) -> Option<Vec<f64>> {
+        match self {
+            StartCurve::Quadratic => endpoint_weights(ks),
+            StartCurve::FromRest => {
+                if ks.len() < 4 {
+                    return None;
+                }
+                let basis = |k: usize| nalgebra::Vector2::new(1.0, (k * k) as f64);
+                let inv = ks
+                    .iter()
+                    .fold(nalgebra::Matrix2::zeros(), |m, &k| {
+                        m + basis(k) * basis(k).transpose()
+                    })
+                    .try_inverse()?;
+                let row = inv.row(0).into_owned();
+                Some(ks.iter().map(|&k| (row * basis(k))[0]).collect())
+            }
+        }
+    }
+}
+
+/// `series` at frame 0 (which must be present), estimated from its start
+/// (DESIGN.md, "How is each joint's zero found?"). Two estimates, each by
+/// the intersection of confidence intervals over the windows of
+/// [`JOINT_WINDOWS_S`] ([`ici_start`]): the full quadratic's (Γ =
+/// [`ICI_GAMMA`]), which follows any smooth motion, and the quadratic from
+/// rest's (Γ = [`REST_ICI_GAMMA`]), which has a quarter of its variance over
+/// the same window but assumes the motion starts from rest. The second is
+/// taken when it lies within [`REST_ACCEPT_SE`] of the first's standard
+/// errors in every component, the first otherwise (a trial cut in the middle
+/// of a motion). Frame 0 itself when no window has four samples, or the
+/// series has no noise (noise-free data keep their exact start).
 pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Option<StartValue> {
     let first = (*series.first()?)?;
     let sd = series_noise_sd(series);
-    let mut best = StartValue {
+    let at0 = StartValue {
         value: first,
         se: sd.map(|x| if x.is_finite() { x } else { 0.0 }),
         window: 1,
@@ -540,15 +595,50 @@ pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Opti
     // interval, widened only by round-off.
     let noisy = sd.iter().all(|x| x.is_finite()) && sd.iter().any(|x| *x > 0.0);
     if !(noisy && rate_hz.is_finite() && rate_hz > 0.0) {
-        return Some(best);
+        return Some(at0);
     }
+    let full = ici_start(series, &sd, rate_hz, StartCurve::Quadratic, ICI_GAMMA, at0);
+    let rest = ici_start(
+        series,
+        &sd,
+        rate_hz,
+        StartCurve::FromRest,
+        REST_ICI_GAMMA,
+        at0,
+    );
+    let agrees =
+        (0..3).all(|i| (rest.value[i] - full.value[i]).abs() <= REST_ACCEPT_SE * full.se[i]);
+    Some(if agrees { rest } else { full })
+}
+
+/// The intersection-of-confidence-intervals rule (Goldenshluger and
+/// Nemirovski 1997; Katkovnik 1999) for [`start_value`]: each window of
+/// [`JOINT_WINDOWS_S`] gives the value at frame 0 of the least-squares
+/// `curve` through the series over it, and the interval ± `gamma` standard
+/// errors per component (σ = `sd`); the longest window whose interval still
+/// meets those of every shorter one is taken. Frame 0 alone (`at0`) is the
+/// shortest, with the interval ± [`FRAME0_SE`] σ: a curve that is biased
+/// already over the shortest window leaves it (on noise-free data, where σ
+/// is nearly 0, frame 0 is kept exactly), while frame 0's own noise, at
+/// ± Γσ, would end the search at once whenever it put frame 0 more than Γσ
+/// off, and keep that noise whole. A longer window averages more noise
+/// away; once its curve no longer follows the motion, its estimate leaves
+/// the shorter windows' intervals.
+fn ici_start(
+    series: &[Option<Vector3<f64>>],
+    sd: &Vector3<f64>,
+    rate_hz: f64,
+    curve: StartCurve,
+    gamma: f64,
+    at0: StartValue,
+) -> StartValue {
     let slack = |v: &Vector3<f64>| v.map(|x| 1e-12 * (1.0 + x.abs()));
     let n = series.len();
-    // Frame 0 alone is the first window: a quadratic that is biased already
-    // over the shortest window leaves its interval.
+    let first = at0.value;
+    let mut best = at0;
     let (mut lo, mut hi) = (
-        first - sd * ICI_GAMMA - slack(&first),
-        first + sd * ICI_GAMMA + slack(&first),
+        first - sd * FRAME0_SE - slack(&first),
+        first + sd * FRAME0_SE + slack(&first),
     );
     for secs in JOINT_WINDOWS_S {
         let w = ((secs * rate_hz).round() as usize).min(n);
@@ -556,7 +646,7 @@ pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Opti
             continue;
         }
         let ks: Vec<usize> = (0..w).filter(|&k| series[k].is_some()).collect();
-        let Some(weights) = endpoint_weights(&ks) else {
+        let Some(weights) = curve.endpoint_weights(&ks) else {
             continue;
         };
         let value: Vector3<f64> = ks
@@ -565,8 +655,8 @@ pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Opti
             .filter_map(|(&k, wk)| series[k].map(|v| v * *wk))
             .sum();
         let se = sd * weights.iter().map(|x| x * x).sum::<f64>().sqrt();
-        lo = lo.sup(&(value - se * ICI_GAMMA - slack(&value)));
-        hi = hi.inf(&(value + se * ICI_GAMMA + slack(&value)));
+        lo = lo.sup(&(value - se * gamma - slack(&value)));
+        hi = hi.inf(&(value + se * gamma + slack(&value)));
         if (0..3).any(|i| lo[i] > hi[i]) {
             break;
         }
@@ -576,7 +666,7 @@ pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Opti
             window: w,
         };
     }
-    Some(best)
+    best
 }
 
 /// The variance of [`smoothed_at_start`] over a full window, as a fraction of
