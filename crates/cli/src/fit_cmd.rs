@@ -5,8 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use handkin::calibrate::plausibility;
 use handkin::commands::{
-    es_json, frame_json, plausibility_checks, point_json as xyz, radii_json,
-    trial_warnings as all_warnings,
+    axis_json, center_json, no_region_warning, plausibility_checks, trial_warnings as all_warnings,
 };
 use handkin::joint::{FrameInfo, JointAxis, JointCenter, fit_axis_in, fit_center_in};
 use handkin_fit::{
@@ -14,7 +13,6 @@ use handkin_fit::{
     Trajectories, express_in_segment, track_segment,
 };
 use handkin_io::MarkerData;
-use serde_json::json;
 
 /// What `center` and `axis` share: the file, the markers, the frame, the seed, the output form.
 #[derive(Debug, clap::Args)]
@@ -148,45 +146,14 @@ pub fn center(args: &CenterArgs) -> anyhow::Result<()> {
             a.seed,
         )?;
         if region.is_none() {
-            warnings.push(format!(
-                "bootstrap: fewer than {} of {} replicates succeeded: no confidence region",
-                handkin::uncertainty::MIN_REPLICATES,
-                args.bootstrap
-            ));
+            warnings.push(no_region_warning(args.bootstrap));
         }
         region
     } else {
         None
     };
     if a.json {
-        let v = json!({
-            "file": data.source,
-            "units": data.declared_units.to_string(),
-            "method": r.fit.method.name(),
-            "center": xyz(&r.center_lab),
-            "confidence": region.as_ref().map(|g| json!({
-                "frame": if r.frame.is_some() { "technical frame" } else { "file" },
-                "ellipsoid": g.ellipsoid,
-                "replicates": g.replicates,
-                "succeeded": g.succeeded,
-                "block_frames": g.block_frames,
-                "noise_sd_mm": g.noise_sd_mm,
-            })),
-            "center_in_frame": r.center_in_segment.as_ref().map(xyz),
-            "frame": frame_json(&r.frame, &data),
-            "rms_mm": r.fit.rms_mm,
-            "rom_deg": r.fit.rom_deg,
-            "rom_unsmoothed_deg": raw_rom,
-            "frames_used": r.fit.frames_used,
-            "frames_skipped": r.fit.frames_skipped,
-            "conditioning": r.fit.conditioning,
-            "markers": radii_json(&r.fit.markers),
-            "noise_sd_mm": r.fit.noise_sd_mm,
-            "iterations": r.fit.iterations,
-            "es": es_json(&r.fit.es),
-            "seed": a.seed,
-            "warnings": warnings,
-        });
+        let v = center_json(&data, &r, region.as_ref(), raw_rom, a.seed, &warnings);
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }
@@ -307,31 +274,8 @@ pub fn axis(args: &AxisArgs) -> anyhow::Result<()> {
         &r.frame,
     );
     let warnings = all_warnings(&data, &r.fit.warnings);
-    let dir = |d: &nalgebra::Unit<nalgebra::Vector3<f64>>| json!([d.x, d.y, d.z]);
     if a.json {
-        let v = json!({
-            "file": data.source,
-            "units": data.declared_units.to_string(),
-            "method": r.fit.method.name(),
-            "point": xyz(&r.point_lab),
-            "direction": dir(&r.direction_lab),
-            "point_in_frame": r.point_in_segment.as_ref().map(xyz),
-            "direction_in_frame": r.direction_in_segment.as_ref().map(dir),
-            "frame": frame_json(&r.frame, &data),
-            "rms_mm": r.fit.rms_mm,
-            "rom_deg": r.fit.rom_deg,
-            "rom_unsmoothed_deg": raw_rom,
-            "frames_used": r.fit.frames_used,
-            "frames_skipped": r.fit.frames_skipped,
-            "conditioning": r.fit.conditioning,
-            "planarity": r.fit.planarity,
-            "markers": radii_json(&r.fit.markers),
-            "iterations": r.fit.iterations,
-            "es_point": es_json(&r.fit.es_point),
-            "es_direction": es_json(&r.fit.es_direction),
-            "seed": a.seed,
-            "warnings": warnings,
-        });
+        let v = axis_json(&data, &r, raw_rom, a.seed, &warnings);
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
     }

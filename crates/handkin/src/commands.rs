@@ -15,7 +15,7 @@ use serde_json::{Value, json};
 use crate::angles::{Angles, Measurer, TrialSide};
 use crate::calibrate::{Calibration, CalibrationOptions, calibrate_full, side_from_geometry};
 use crate::error::{Error, ErrorKind};
-use crate::joint::FrameInfo;
+use crate::joint::{CenterRegion, FrameInfo, JointAxis, JointCenter};
 use crate::model::{ModelJson, Side};
 use crate::protocol::Protocol;
 
@@ -247,4 +247,88 @@ pub fn trial_warnings(data: &MarkerData, fit: &[String]) -> Vec<String> {
         .map(|w| format!("{}: {w}", data.source))
         .chain(fit.iter().cloned())
         .collect()
+}
+
+/// The warning of a bootstrap that gave no region: fewer than
+/// [`crate::uncertainty::MIN_REPLICATES`] of `replicates` succeeded.
+pub fn no_region_warning(replicates: usize) -> String {
+    format!(
+        "bootstrap: fewer than {} of {replicates} replicates succeeded: no confidence region",
+        crate::uncertainty::MIN_REPLICATES
+    )
+}
+
+/// `handkin center --json`: one centre fit, its region, the estimator's own
+/// range of motion (`raw_rom_deg`, from [`plausibility_checks`]), the seed
+/// and every warning.
+pub fn center_json(
+    data: &MarkerData,
+    r: &JointCenter,
+    region: Option<&CenterRegion>,
+    raw_rom_deg: f64,
+    seed: u64,
+    warnings: &[String],
+) -> Value {
+    json!({
+        "file": data.source,
+        "units": data.declared_units.to_string(),
+        "method": r.fit.method.name(),
+        "center": point_json(&r.center_lab),
+        "confidence": region.map(|g| json!({
+            "frame": if r.frame.is_some() { "technical frame" } else { "file" },
+            "ellipsoid": g.ellipsoid,
+            "replicates": g.replicates,
+            "succeeded": g.succeeded,
+            "block_frames": g.block_frames,
+            "noise_sd_mm": g.noise_sd_mm,
+        })),
+        "center_in_frame": r.center_in_segment.as_ref().map(point_json),
+        "frame": frame_json(&r.frame, data),
+        "rms_mm": r.fit.rms_mm,
+        "rom_deg": r.fit.rom_deg,
+        "rom_unsmoothed_deg": raw_rom_deg,
+        "frames_used": r.fit.frames_used,
+        "frames_skipped": r.fit.frames_skipped,
+        "conditioning": r.fit.conditioning,
+        "markers": radii_json(&r.fit.markers),
+        "noise_sd_mm": r.fit.noise_sd_mm,
+        "iterations": r.fit.iterations,
+        "es": es_json(&r.fit.es),
+        "seed": seed,
+        "warnings": warnings,
+    })
+}
+
+/// `handkin axis --json`: one axis fit, as [`center_json`] is for a centre.
+pub fn axis_json(
+    data: &MarkerData,
+    r: &JointAxis,
+    raw_rom_deg: f64,
+    seed: u64,
+    warnings: &[String],
+) -> Value {
+    let dir = |d: &nalgebra::Unit<nalgebra::Vector3<f64>>| json!([d.x, d.y, d.z]);
+    json!({
+        "file": data.source,
+        "units": data.declared_units.to_string(),
+        "method": r.fit.method.name(),
+        "point": point_json(&r.point_lab),
+        "direction": dir(&r.direction_lab),
+        "point_in_frame": r.point_in_segment.as_ref().map(point_json),
+        "direction_in_frame": r.direction_in_segment.as_ref().map(dir),
+        "frame": frame_json(&r.frame, data),
+        "rms_mm": r.fit.rms_mm,
+        "rom_deg": r.fit.rom_deg,
+        "rom_unsmoothed_deg": raw_rom_deg,
+        "frames_used": r.fit.frames_used,
+        "frames_skipped": r.fit.frames_skipped,
+        "conditioning": r.fit.conditioning,
+        "planarity": r.fit.planarity,
+        "markers": radii_json(&r.fit.markers),
+        "iterations": r.fit.iterations,
+        "es_point": es_json(&r.fit.es_point),
+        "es_direction": es_json(&r.fit.es_direction),
+        "seed": seed,
+        "warnings": warnings,
+    })
 }

@@ -13,8 +13,7 @@ use std::str::FromStr;
 use handkin::calibrate::{BallCenters, CalMethod, CalibrationOptions, HingeAxes, WristAbduction};
 use handkin::commands::TrialError;
 use handkin::commands::{
-    es_json, frame_json, plausibility_checks, point_json as xyz, radii_json,
-    trial_warnings as all_warnings,
+    axis_json, center_json, no_region_warning, plausibility_checks, trial_warnings as all_warnings,
 };
 use handkin::gate::Targets;
 use handkin::model::Side;
@@ -28,7 +27,7 @@ use handkin_fit::{
 use handkin_io::MarkerData;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use serde_json::{Value, json};
+use serde_json::Value;
 
 use crate::arrays::{series, vec3};
 use crate::errors::{Class, error, from_lib, warn_all, with_context};
@@ -652,44 +651,13 @@ pub fn center<'py>(
             })
             .map_err(|e| from_lib(py, &e))?;
         if region.is_none() {
-            warnings.push(format!(
-                "bootstrap: fewer than {} of {} replicates succeeded: no confidence region",
-                handkin::uncertainty::MIN_REPLICATES,
-                bootstrap
-            ));
+            warnings.push(no_region_warning(bootstrap));
         }
         region
     } else {
         None
     };
-    let v = json!({
-        "file": data.source,
-        "units": data.declared_units.to_string(),
-        "method": r.fit.method.name(),
-        "center": xyz(&r.center_lab),
-        "confidence": region.as_ref().map(|g| json!({
-            "frame": if r.frame.is_some() { "technical frame" } else { "file" },
-            "ellipsoid": g.ellipsoid,
-            "replicates": g.replicates,
-            "succeeded": g.succeeded,
-            "block_frames": g.block_frames,
-            "noise_sd_mm": g.noise_sd_mm,
-        })),
-        "center_in_frame": r.center_in_segment.as_ref().map(xyz),
-        "frame": frame_json(&r.frame, &data),
-        "rms_mm": r.fit.rms_mm,
-        "rom_deg": r.fit.rom_deg,
-        "rom_unsmoothed_deg": raw_rom,
-        "frames_used": r.fit.frames_used,
-        "frames_skipped": r.fit.frames_skipped,
-        "conditioning": r.fit.conditioning,
-        "markers": radii_json(&r.fit.markers),
-        "noise_sd_mm": r.fit.noise_sd_mm,
-        "iterations": r.fit.iterations,
-        "es": es_json(&r.fit.es),
-        "seed": seed,
-        "warnings": warnings,
-    });
+    let v = center_json(&data, &r, region.as_ref(), raw_rom, seed, &warnings);
     warn_all(py, &warnings)?;
     to_dict(py, &v, &["center", "center_in_frame"])
 }
@@ -761,30 +729,7 @@ pub fn axis<'py>(
         &r.frame,
     );
     let warnings = all_warnings(&data, &r.fit.warnings);
-    let dir = |d: &nalgebra::Unit<nalgebra::Vector3<f64>>| json!([d.x, d.y, d.z]);
-    let v = json!({
-        "file": data.source,
-        "units": data.declared_units.to_string(),
-        "method": r.fit.method.name(),
-        "point": xyz(&r.point_lab),
-        "direction": dir(&r.direction_lab),
-        "point_in_frame": r.point_in_segment.as_ref().map(xyz),
-        "direction_in_frame": r.direction_in_segment.as_ref().map(dir),
-        "frame": frame_json(&r.frame, &data),
-        "rms_mm": r.fit.rms_mm,
-        "rom_deg": r.fit.rom_deg,
-        "rom_unsmoothed_deg": raw_rom,
-        "frames_used": r.fit.frames_used,
-        "frames_skipped": r.fit.frames_skipped,
-        "conditioning": r.fit.conditioning,
-        "planarity": r.fit.planarity,
-        "markers": radii_json(&r.fit.markers),
-        "iterations": r.fit.iterations,
-        "es_point": es_json(&r.fit.es_point),
-        "es_direction": es_json(&r.fit.es_direction),
-        "seed": seed,
-        "warnings": warnings,
-    });
+    let v = axis_json(&data, &r, raw_rom, seed, &warnings);
     warn_all(py, &warnings)?;
     to_dict(
         py,
