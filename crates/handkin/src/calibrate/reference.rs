@@ -580,7 +580,8 @@ impl StartCurve {
 /// the same window but assumes the motion starts from rest. The second is
 /// taken when it lies within [`REST_ACCEPT_SE`] of the first's standard
 /// errors in every component, the first otherwise (a trial cut in the middle
-/// of a motion). Frame 0 itself when no window has four samples, or the
+/// of a motion); the second's standard error then counts its gap to the
+/// first as a bias it may carry, √(se² + gap²) per component. Frame 0 itself when no window has four samples, or the
 /// series has no noise (noise-free data keep their exact start).
 pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Option<StartValue> {
     let first = (*series.first()?)?;
@@ -606,9 +607,15 @@ pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Opti
         REST_ICI_GAMMA,
         at0,
     );
-    let agrees =
-        (0..3).all(|i| (rest.value[i] - full.value[i]).abs() <= REST_ACCEPT_SE * full.se[i]);
-    Some(if agrees { rest } else { full })
+    let gap = rest.value - full.value;
+    let agrees = (0..3).all(|i| gap[i].abs() <= REST_ACCEPT_SE * full.se[i]);
+    if !agrees {
+        return Some(full);
+    }
+    // Its standard error counts the gap to the full quadratic as a bias
+    // that the curve from rest may carry.
+    let se = rest.se.zip_map(&gap, |s, g| s.hypot(g));
+    Some(StartValue { se, ..rest })
 }
 
 /// The intersection-of-confidence-intervals rule (Goldenshluger and
