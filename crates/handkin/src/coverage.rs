@@ -105,6 +105,7 @@ use rayon::prelude::*;
 use crate::calibrate::{CalibrationOptions, calibrate};
 use crate::error::{Error, ErrorKind};
 use crate::experiments::chain_compare::Class;
+pub use crate::model::Quantity;
 use crate::model::{JointId, JointJson, ModelJson, Side};
 use crate::protocol::Protocol;
 use crate::seed::splitmix64;
@@ -649,39 +650,6 @@ fn side_name(side: Side) -> &'static str {
     match side {
         Side::Right => "right",
         Side::Left => "left",
-    }
-}
-
-/// The three quantities a joint's regions are given for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Quantity {
-    /// The centre (an ellipsoid).
-    Center,
-    /// The flexion axis (a cone).
-    Flexion,
-    /// The abduction axis of a 2-DoF joint (a cone).
-    Abduction,
-}
-
-impl Quantity {
-    /// All three, in table order.
-    pub const ALL: [Quantity; 3] = [Self::Center, Self::Flexion, Self::Abduction];
-
-    /// The name used in tables and JSON.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Center => "centre",
-            Self::Flexion => "flexion axis",
-            Self::Abduction => "abduction axis",
-        }
-    }
-
-    /// The unit of its errors and widths.
-    pub fn unit(self) -> &'static str {
-        match self {
-            Self::Center => "mm",
-            _ => "deg",
-        }
     }
 }
 

@@ -200,6 +200,50 @@ impl fmt::Display for JointId {
     }
 }
 
+/// The three figures of a joint that the experiments and the coverage
+/// report give: its centre and its one or two axes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Quantity {
+    /// The centre (mm; a region is an ellipsoid).
+    Center,
+    /// The flexion axis (degrees; a region is a cone).
+    Flexion,
+    /// The abduction axis of a 2-DoF joint (degrees; a cone).
+    Abduction,
+}
+
+impl Quantity {
+    /// All three, in table order.
+    pub const ALL: [Quantity; 3] = [Self::Center, Self::Flexion, Self::Abduction];
+
+    /// The name in tables and JSON: `centre`, `flexion axis` or `abduction axis`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Center => "centre",
+            Self::Flexion => "flexion axis",
+            Self::Abduction => "abduction axis",
+        }
+    }
+
+    /// The CSV column name, with its unit: `center_mm`, `flexion_deg` or
+    /// `abduction_deg`.
+    pub fn csv_name(self) -> &'static str {
+        match self {
+            Self::Center => "center_mm",
+            Self::Flexion => "flexion_deg",
+            Self::Abduction => "abduction_deg",
+        }
+    }
+
+    /// The unit of its errors and widths.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Self::Center => "mm",
+            _ => "deg",
+        }
+    }
+}
+
 /// Which hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

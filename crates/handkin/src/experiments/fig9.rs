@@ -73,6 +73,7 @@ use rayon::prelude::*;
 use super::{es_seed, number, splitmix64};
 use crate::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use crate::error::Error;
+pub use crate::model::Quantity;
 use crate::model::{Finger, JointId, ModelJson, Side};
 use crate::protocol::Protocol;
 use crate::repeatability::{JointAccuracy, Repeatability, accuracy, repeatability};
@@ -203,31 +204,6 @@ pub struct MethodResult {
     pub repeatability: Option<Repeatability>,
     /// The accuracy of every joint of [`MethodResult::repeatability`].
     pub accuracy: Vec<JointAccuracy>,
-}
-
-/// Which number of a joint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Quantity {
-    /// The centre, mm.
-    Center,
-    /// The flexion axis, degrees.
-    Flexion,
-    /// The abduction axis (2-DoF joints), degrees.
-    Abduction,
-}
-
-impl Quantity {
-    /// The three, in the order of the CSV.
-    pub const ALL: [Quantity; 3] = [Self::Center, Self::Flexion, Self::Abduction];
-
-    /// The CSV name: `center_mm`, `flexion_deg` or `abduction_deg`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Center => "center_mm",
-            Self::Flexion => "flexion_deg",
-            Self::Abduction => "abduction_deg",
-        }
-    }
 }
 
 /// Spread, RMS error and bias of one quantity of one joint.
@@ -474,7 +450,7 @@ impl Fig9Result {
                             "{},{},{},{},{},{},{}",
                             m.method,
                             j,
-                            q.name(),
+                            q.csv_name(),
                             x.n,
                             number(x.spread),
                             number(x.rms_error),
