@@ -738,3 +738,92 @@ pub(super) fn segment_noise_sd(sf: &SegmentFrames) -> f64 {
     let m = sf.reference.len() as f64;
     sf.rms_mm * (m / (3.0 * m - 6.0)).sqrt()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    const RATE_HZ: f64 = 100.0;
+
+    /// `f(t)` on every component over 400 frames at 100 Hz, plus uniform
+    /// noise of SD `sd` (seeded).
+    fn series(f: impl Fn(f64) -> f64, sd: f64, seed: u64) -> Vec<Option<Vector3<f64>>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let half = sd * 3f64.sqrt();
+        (0..400)
+            .map(|k| {
+                let y = f(k as f64 / RATE_HZ);
+                Some(Vector3::from_fn(|_, _| y + rng.random_range(-half..=half)))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_noise_free_series_keeps_its_first_sample() {
+        let s = series(|t| 3.0 + 20.0 * t * t - 4.0 * t * t * t, 0.0, 1);
+        let v = start_value(&s, RATE_HZ).unwrap();
+        assert_eq!(v.value, Vector3::repeat(3.0));
+        assert_eq!(v.window, 1);
+    }
+
+    /// Over `draws` noise draws of `f` (SD 0.5), the RMS error at frame 0 of
+    /// [`start_value`] and of the full quadratic alone, and the largest
+    /// error of [`start_value`] in its own standard errors.
+    fn errors(f: impl Fn(f64) -> f64 + Copy, draws: u64) -> (f64, f64, f64) {
+        let truth = Vector3::repeat(f(0.0));
+        let (mut rule, mut full_only, mut worst) = (0.0, 0.0, 0.0f64);
+        for seed in 0..draws {
+            let s = series(f, 0.5, seed);
+            let sd = series_noise_sd(&s);
+            let at0 = StartValue {
+                value: s[0].unwrap(),
+                se: sd,
+                window: 1,
+            };
+            let full = ici_start(&s, &sd, RATE_HZ, StartCurve::Quadratic, ICI_GAMMA, at0);
+            let v = start_value(&s, RATE_HZ).unwrap();
+            rule += (v.value - truth).norm_squared();
+            full_only += (full.value - truth).norm_squared();
+            let z = (v.value - truth).component_div(&v.se).amax();
+            worst = worst.max(z);
+        }
+        let n = 3.0 * draws as f64;
+        ((rule / n).sqrt(), (full_only / n).sqrt(), worst)
+    }
+
+    #[test]
+    fn a_still_start_is_estimated_from_rest_with_a_smaller_error() {
+        // At rest for 1.5 s, then a smooth start. Measured over 40 draws:
+        // RMS 0.137 against the full quadratic's 0.187 (Γ = 1 often ends
+        // the search before the end of the rest); worst 2.93 SE.
+        let (rule, full, worst) = errors(
+            |t| {
+                if t < 1.5 {
+                    5.0
+                } else {
+                    5.0 + 30.0 * (t - 1.5).powi(2)
+                }
+            },
+            40,
+        );
+        eprintln!("still start: RMS {rule:.3} against {full:.3}; worst {worst:.2} SE");
+        assert!(rule < 0.85 * full, "{rule} vs {full}");
+        assert!(worst < 4.0, "{worst}");
+    }
+
+    #[test]
+    fn a_trial_cut_in_the_middle_of_a_motion_pays_a_little_and_says_so() {
+        // Moving at 40 units/s from frame 0: the curve from rest (no linear
+        // term) is biased, and is taken only when it agrees with the full
+        // quadratic, its SE then counting the gap. Measured over 40 draws:
+        // RMS 0.232 against the full quadratic's 0.182 (the price, DESIGN.md
+        // "How is each joint's zero found?"); worst 3.70 SE, so its SE is
+        // somewhat short of the bias there.
+        let (rule, full, worst) = errors(|t| 2.0 + 40.0 * t - 10.0 * t * t, 40);
+        eprintln!("moving start: RMS {rule:.3} against {full:.3}; worst {worst:.2} SE");
+        assert!(rule < 1.5 * full, "{rule} vs {full}");
+        assert!(worst < 4.5, "{worst}");
+    }
+}
