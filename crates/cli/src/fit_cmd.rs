@@ -4,9 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use handkin::calibrate::plausibility;
-use handkin::commands::{
-    axis_json, center_json, no_region_warning, plausibility_checks, trial_warnings as all_warnings,
-};
+use handkin::commands::{axis_checks, axis_json, center_checks, center_json, no_region_warning};
 use handkin::joint::{FrameInfo, JointAxis, JointCenter, fit_axis_in, fit_center_in};
 use handkin_fit::{
     AxisMethod, AxisOptions, CenterMethod, CenterOptions, DEFAULT_SEED, EsOptions, MarkerRadius,
@@ -125,16 +123,7 @@ pub fn center(args: &CenterArgs) -> anyhow::Result<()> {
         .with_context(|| format!("handkin center {}", a.file.display()))?;
     let robust =
         plausibility::centre_rom_deg(&fitted_markers(&data, a)?, &r.fit.center, data.rate_hz);
-    let raw_rom = plausibility_checks(
-        &mut r.fit.rom_deg,
-        &mut r.fit.warnings,
-        robust,
-        "centre errors of several mm",
-        &r.fit.markers,
-        "centre",
-        &r.frame,
-    );
-    let mut warnings = all_warnings(&data, &r.fit.warnings);
+    let (raw_rom, mut warnings) = center_checks(&data, &mut r, robust);
     let region = if args.bootstrap > 0 {
         let region = handkin::joint::center_region(
             &data,
@@ -264,16 +253,7 @@ pub fn axis(args: &AxisArgs) -> anyhow::Result<()> {
         &r.fit.direction,
         data.rate_hz,
     );
-    let raw_rom = plausibility_checks(
-        &mut r.fit.rom_deg,
-        &mut r.fit.warnings,
-        robust,
-        "axis errors of several degrees",
-        &r.fit.markers,
-        "axis",
-        &r.frame,
-    );
-    let warnings = all_warnings(&data, &r.fit.warnings);
+    let (raw_rom, warnings) = axis_checks(&data, &mut r, robust);
     if a.json {
         let v = axis_json(&data, &r, raw_rom, a.seed, &warnings);
         println!("{}", serde_json::to_string_pretty(&v)?);

@@ -191,6 +191,46 @@ pub fn plausibility_checks(
     raw
 }
 
+/// [`plausibility_checks`] of a centre fit, given the range of motion its
+/// rotation shows, smoothed (`robust`, from
+/// [`crate::calibrate::plausibility::centre_rom_deg`]): the estimator's own
+/// range, and the trial's and the fit's warnings ([`trial_warnings`]).
+pub fn center_checks(
+    data: &MarkerData,
+    r: &mut JointCenter,
+    robust: Option<f64>,
+) -> (f64, Vec<String>) {
+    let raw = plausibility_checks(
+        &mut r.fit.rom_deg,
+        &mut r.fit.warnings,
+        robust,
+        "centre errors of several mm",
+        &r.fit.markers,
+        "centre",
+        &r.frame,
+    );
+    (raw, trial_warnings(data, &r.fit.warnings))
+}
+
+/// [`center_checks`] for an axis fit (`robust` from
+/// [`crate::calibrate::plausibility::hinge_rom_deg`]).
+pub fn axis_checks(
+    data: &MarkerData,
+    r: &mut JointAxis,
+    robust: Option<f64>,
+) -> (f64, Vec<String>) {
+    let raw = plausibility_checks(
+        &mut r.fit.rom_deg,
+        &mut r.fit.warnings,
+        robust,
+        "axis errors of several degrees",
+        &r.fit.markers,
+        "axis",
+        &r.frame,
+    );
+    (raw, trial_warnings(data, &r.fit.warnings))
+}
+
 /// An evolution strategy's report as JSON (`null` without one).
 pub fn es_json(r: &Option<EsReport>) -> Value {
     match r {

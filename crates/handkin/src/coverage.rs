@@ -1148,19 +1148,21 @@ impl VariedCoverage {
         out.push_str(
             "| class | quantity | truth in region | median region size | median error | RMS error | no region |\n|---|---|---|---|---|---|---|\n",
         );
-        for r in self.class_rows() {
-            let u = r.quantity.unit();
+        // One row with every column: rate, width, errors, regions missing.
+        let full_row = |out: &mut String, class: &str, quantity: &str, s: &Summary, u: &str| {
             let _ = writeln!(
                 out,
-                "| {} | {} | {} | {} | {} | {} | {} |",
-                r.class,
-                r.quantity.name(),
-                pct(&r.summary.count),
-                num(r.summary.median_width, u),
-                num(r.summary.median_error, u),
-                num(r.summary.rms_error, u),
-                r.summary.missing
+                "| {class} | {quantity} | {} | {} | {} | {} | {} |",
+                pct(&s.count),
+                num(s.median_width, u),
+                num(s.median_error, u),
+                num(s.rms_error, u),
+                s.missing
             );
+        };
+        for r in self.class_rows() {
+            let (class, u) = (r.class.to_string(), r.quantity.unit());
+            full_row(&mut out, &class, r.quantity.name(), &r.summary, u);
         }
         for class in Class::ALL {
             let c = self.class_summary(class);
@@ -1175,24 +1177,8 @@ impl VariedCoverage {
         }
         let o = self.overall();
         let (cs, ax) = (self.centers(), self.axes());
-        let _ = writeln!(
-            out,
-            "| **all** | centres | {} | {} | {} | {} | {} |",
-            pct(&cs.count),
-            num(cs.median_width, "mm"),
-            num(cs.median_error, "mm"),
-            num(cs.rms_error, "mm"),
-            cs.missing
-        );
-        let _ = writeln!(
-            out,
-            "| **all** | axes | {} | {} | {} | {} | {} |",
-            pct(&ax.count),
-            num(ax.median_width, "deg"),
-            num(ax.median_error, "deg"),
-            num(ax.rms_error, "deg"),
-            ax.missing
-        );
+        full_row(&mut out, "**all**", "centres", &cs, "mm");
+        full_row(&mut out, "**all**", "axes", &ax, "deg");
         let _ = writeln!(
             out,
             "| **all** | all regions | {} | | | | {} |",

@@ -160,6 +160,12 @@ impl JointId {
         Self::all().into_iter().find(|j| j.id() == id)
     }
 
+    /// The joint whose distal segment is `seg`; `None` for the forearm,
+    /// the root of the chain.
+    pub fn with_child(seg: SegmentId) -> Option<JointId> {
+        Self::all().into_iter().find(|j| j.child() == seg)
+    }
+
     /// Degrees of freedom: 2 (flexion and abduction) or 1 (flexion).
     pub fn dof(self) -> usize {
         match self {

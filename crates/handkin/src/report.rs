@@ -831,7 +831,7 @@ fn marker_frame<'a>(model: &'a ModelJson, seg: &str) -> Option<&'a FrameJson> {
         return Some(f);
     }
     let id = SegmentId::from_id(seg)?;
-    let joint = JointId::all().into_iter().find(|j| j.child() == id)?;
+    let joint = JointId::with_child(id)?;
     model
         .segments
         .get(&joint.parent().id())

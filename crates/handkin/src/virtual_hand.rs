@@ -2101,9 +2101,7 @@ fn truth(
             },
             None => {
                 // One marker: given in the parent's technical frame.
-                let parent = JointId::all()
-                    .into_iter()
-                    .find(|j| j.child() == *seg)
+                let parent = JointId::with_child(*seg)
                     .map(|j| j.parent())
                     .ok_or_else(|| request(format!("virtual hand: segment {seg} has no parent")))?;
                 let frame = frame_of(parent)?;

@@ -12,9 +12,7 @@ use std::str::FromStr;
 
 use handkin::calibrate::{BallCenters, CalMethod, CalibrationOptions, HingeAxes, WristAbduction};
 use handkin::commands::TrialError;
-use handkin::commands::{
-    axis_json, center_json, no_region_warning, plausibility_checks, trial_warnings as all_warnings,
-};
+use handkin::commands::{axis_checks, axis_json, center_checks, center_json, no_region_warning};
 use handkin::gate::Targets;
 use handkin::model::Side;
 use handkin::prepare::{Preparation, prepare};
@@ -633,16 +631,7 @@ pub fn center<'py>(
     let robust = py.detach(|| {
         handkin::calibrate::plausibility::centre_rom_deg(&fitted, &r.fit.center, data.rate_hz)
     });
-    let raw_rom = plausibility_checks(
-        &mut r.fit.rom_deg,
-        &mut r.fit.warnings,
-        robust,
-        "centre errors of several mm",
-        &r.fit.markers,
-        "centre",
-        &r.frame,
-    );
-    let mut warnings = all_warnings(&data, &r.fit.warnings);
+    let (raw_rom, mut warnings) = center_checks(&data, &mut r, robust);
     let region = if bootstrap > 0 {
         let fit = &r.fit;
         let region = py
@@ -719,16 +708,7 @@ pub fn axis<'py>(
             data.rate_hz,
         )
     });
-    let raw_rom = plausibility_checks(
-        &mut r.fit.rom_deg,
-        &mut r.fit.warnings,
-        robust,
-        "axis errors of several degrees",
-        &r.fit.markers,
-        "axis",
-        &r.frame,
-    );
-    let warnings = all_warnings(&data, &r.fit.warnings);
+    let (raw_rom, warnings) = axis_checks(&data, &mut r, robust);
     let v = axis_json(&data, &r, raw_rom, seed, &warnings);
     warn_all(py, &warnings)?;
     to_dict(

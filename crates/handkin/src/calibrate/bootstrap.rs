@@ -252,32 +252,22 @@ fn noise_bias(
     sds.sort_by(f64::total_cmp);
     let sigma = sds.get(sds.len() / 2).copied().unwrap_or(0.0);
     let refit = |data: &MarkerData, frames: Option<&BTreeMap<SegmentId, SegmentFrames>>| {
+        // With the calibration's own frames, its reference poses and zeros
+        // too; without, the replicate tracks and finds its own.
+        fn kept<T: Clone + Default>(keep: bool, v: &T) -> T {
+            if keep { v.clone() } else { T::default() }
+        }
+        let keep = frames.is_some();
         let mut cr = Calib {
             data,
             raw: data,
             protocol: c.protocol,
             opts,
             frames: frames.cloned().unwrap_or_default(),
-            pose0: if frames.is_some() {
-                c.pose0.clone()
-            } else {
-                BTreeMap::new()
-            },
-            windows: if frames.is_some() {
-                c.windows.clone()
-            } else {
-                BTreeMap::new()
-            },
-            relative0: if frames.is_some() {
-                c.relative0.clone()
-            } else {
-                BTreeMap::new()
-            },
-            marker0: if frames.is_some() {
-                c.marker0.clone()
-            } else {
-                BTreeMap::new()
-            },
+            pose0: kept(keep, &c.pose0),
+            windows: kept(keep, &c.windows),
+            relative0: kept(keep, &c.relative0),
+            marker0: kept(keep, &c.marker0),
             warnings: Vec::new(),
             replicate: true,
             starts: Some(starts),

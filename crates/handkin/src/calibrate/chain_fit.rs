@@ -99,7 +99,7 @@ fn nodes(protocol: &Protocol, source: &str) -> Result<Vec<Node>, Error> {
         if !present(seg) {
             continue;
         }
-        let joint = JointId::all().into_iter().find(|j| j.child() == seg);
+        let joint = JointId::with_child(seg);
         let parent = joint.and_then(|j| out.iter().position(|n| n.seg == j.parent()));
         let (joint, parent) = match (joint, parent) {
             (Some(j), Some(p)) => (Some(j), Some(p)),
@@ -136,9 +136,7 @@ fn kind(joint: JointId, protocol: &Protocol, opts: &CalibrationOptions) -> Joint
         },
         JointModel::Ball => JointKind::Ball,
         JointModel::Hinge => {
-            let parent_joint = JointId::all()
-                .into_iter()
-                .find(|j| j.child() == joint.parent());
+            let parent_joint = JointId::with_child(joint.parent());
             let parent_is_hinge = parent_joint.is_some_and(|pj| {
                 protocol.has(pj.parent()) && protocol.joint_model(pj) == JointModel::Hinge
             });
@@ -186,7 +184,7 @@ fn hierarchical_start(
             return Vec::new();
         };
         let place = s.lab_from_segment.as_ref().map(frame_isometry).or_else(|| {
-            let j = JointId::all().into_iter().find(|j| j.child() == seg)?;
+            let j = JointId::with_child(seg)?;
             hm.segments
                 .get(&j.parent().id())?
                 .lab_from_segment

@@ -626,20 +626,13 @@ impl Calib<'_> {
         }
         // A one-marker segment: its markers in the parent's frame at frame 0,
         // from the joint's motion; else smoothed over its parent's window.
-        if let Some(at0) = self.marker0.get(&seg) {
-            let parent = JointId::all()
-                .into_iter()
-                .find(|j| j.child() == seg)
-                .map(JointId::parent);
-            if let Some(parent) = parent {
-                let pose = self.pose0(parent);
-                return at0.iter().map(|(p, _)| pose * p).collect();
-            }
+        let parent = JointId::with_child(seg).map(JointId::parent);
+        if let (Some(at0), Some(parent)) = (self.marker0.get(&seg), parent) {
+            let pose = self.pose0(parent);
+            return at0.iter().map(|(p, _)| pose * p).collect();
         }
-        let window = JointId::all()
-            .into_iter()
-            .find(|j| j.child() == seg)
-            .and_then(|j| self.windows.get(&j.parent()).copied())
+        let window = parent
+            .and_then(|p| self.windows.get(&p).copied())
             .unwrap_or(1);
         self.protocol
             .labels(seg)

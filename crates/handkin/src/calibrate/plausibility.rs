@@ -520,7 +520,7 @@ fn segment_centroid(model: &ModelJson, seg: crate::model::SegmentId) -> Option<P
     let frame = match &s.lab_from_segment {
         Some(f) => f,
         None => {
-            let j = JointId::all().into_iter().find(|j| j.child() == seg)?;
+            let j = JointId::with_child(seg)?;
             model
                 .segments
                 .get(&j.parent().id())?

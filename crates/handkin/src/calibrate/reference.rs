@@ -366,12 +366,21 @@ fn time_basis(k: usize) -> nalgebra::Vector3<f64> {
 /// The inverse of the quadratic's normal matrix Σ b(k) b(k)ᵀ over the frames
 /// `ks`; `None` with fewer than four frames or a singular matrix.
 fn quadratic_inverse(ks: &[usize]) -> Option<nalgebra::Matrix3<f64>> {
+    normal_inverse(ks, time_basis)
+}
+
+/// The inverse of the normal matrix Σ b(k) b(k)ᵀ of `basis` over the frames
+/// `ks`; `None` with fewer than four frames or a singular matrix.
+fn normal_inverse<const N: usize>(
+    ks: &[usize],
+    basis: impl Fn(usize) -> nalgebra::SVector<f64, N>,
+) -> Option<nalgebra::SMatrix<f64, N, N>> {
     if ks.len() < 4 {
         return None;
     }
     ks.iter()
-        .fold(nalgebra::Matrix3::zeros(), |m, &k| {
-            m + time_basis(k) * time_basis(k).transpose()
+        .fold(nalgebra::SMatrix::<f64, N, N>::zeros(), |m, &k| {
+            m + basis(k) * basis(k).transpose()
         })
         .try_inverse()
 }
@@ -439,10 +448,21 @@ fn reference_window(markers: &[Vec<Option<Point3<f64>>>], sd: f64, rate_hz: f64)
 /// of the least-squares quadratic in time through the samples yᵢ (a linear
 /// smoother); `None` with fewer than four frames.
 fn endpoint_weights(ks: &[usize]) -> Option<Vec<f64>> {
-    let inv = quadratic_inverse(ks)?;
+    weights_at_zero(ks, time_basis)
+}
+
+/// Weights `w` over the frames `ks` such that Σ wᵢ yᵢ is the value at frame 0
+/// of the least-squares fit of `basis` through the samples yᵢ, for a basis
+/// whose first function is 1 at frame 0 and the others 0 there; `None` with
+/// fewer than four frames or a singular normal matrix.
+fn weights_at_zero<const N: usize>(
+    ks: &[usize],
+    basis: impl Fn(usize) -> nalgebra::SVector<f64, N>,
+) -> Option<Vec<f64>> {
+    let inv = normal_inverse(ks, &basis)?;
     // value at 0 = e₀ᵀ M⁻¹ Σ b(k) y_k.
     let row = inv.row(0).into_owned();
-    Some(ks.iter().map(|&k| (row * time_basis(k))[0]).collect())
+    Some(ks.iter().map(|&k| (row * basis(k))[0]).collect())
 }
 
 /// A marker's position at frame 0 from its samples over the first `window`
@@ -554,18 +574,7 @@ impl StartCurve {
         match self {
             StartCurve::Quadratic => endpoint_weights(ks),
             StartCurve::FromRest => {
-                if ks.len() < 4 {
-                    return None;
-                }
-                let basis = |k: usize| nalgebra::Vector2::new(1.0, (k * k) as f64);
-                let inv = ks
-                    .iter()
-                    .fold(nalgebra::Matrix2::zeros(), |m, &k| {
-                        m + basis(k) * basis(k).transpose()
-                    })
-                    .try_inverse()?;
-                let row = inv.row(0).into_owned();
-                Some(ks.iter().map(|&k| (row * basis(k))[0]).collect())
+                weights_at_zero(ks, |k| nalgebra::Vector2::new(1.0, (k * k) as f64))
             }
         }
     }
@@ -581,8 +590,9 @@ impl StartCurve {
 /// taken when it lies within [`REST_ACCEPT_SE`] of the first's standard
 /// errors in every component, the first otherwise (a trial cut in the middle
 /// of a motion); the second's standard error then counts its gap to the
-/// first as a bias it may carry, √(se² + gap²) per component. Frame 0 itself when no window has four samples, or the
-/// series has no noise (noise-free data keep their exact start).
+/// first as a bias it may carry, √(se² + gap²) per component. Frame 0
+/// itself when no window has four samples, or the series has no noise
+/// (noise-free data keep their exact start).
 pub(super) fn start_value(series: &[Option<Vector3<f64>>], rate_hz: f64) -> Option<StartValue> {
     let first = (*series.first()?)?;
     let sd = series_noise_sd(series);
