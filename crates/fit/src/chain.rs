@@ -281,6 +281,117 @@ impl Default for ChainOptions {
     }
 }
 
+/// A weak prior on a length of the chain, for joints the motion may not
+/// determine. Each adds `0.5 · weight · (ℓ − length)²` (mm²) to the cost.
+/// Both lengths are distances between points of one segment, so that no
+/// gauge freedom (the root's coordinates, carried into every segment's, or
+/// a joint angle's zero) can meet the prior in place of the geometry.
+///
+/// For a prior to weigh as a standard deviation `σ_prior` against markers
+/// of noise `σ_marker`, take `weight = (σ_marker / σ_prior)²`: where the
+/// motion determines the geometry its pull is that of one sample among
+/// thousands; where it does not, it holds the length instead of letting it
+/// drift along the directions the data leave free.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ChainPrior {
+    /// The distance from a joint's centre to its parent segment's origin
+    /// (the parent joint's centre): the parent's length. `segment` is the
+    /// child of the joint.
+    Length {
+        /// The segment whose joint the prior is on.
+        segment: usize,
+        /// The prior length, mm.
+        length: f64,
+        /// Its weight (see above).
+        weight: f64,
+    },
+    /// The distance from a marker to its segment's origin (the segment's
+    /// joint centre). `marker` numbers the markers segment by segment.
+    MarkerRadius {
+        /// The marker, in the model's order.
+        marker: usize,
+        /// The prior distance, mm.
+        length: f64,
+        /// Its weight (see above).
+        weight: f64,
+    },
+}
+
+impl ChainPrior {
+    fn weight(&self) -> f64 {
+        match *self {
+            Self::Length { weight, .. } | Self::MarkerRadius { weight, .. } => weight,
+        }
+    }
+
+    fn target(&self) -> f64 {
+        match *self {
+            Self::Length { length, .. } | Self::MarkerRadius { length, .. } => length,
+        }
+    }
+
+    /// The vector whose length the prior is on, and its first parameter.
+    /// Across a hinge's axis only: along it a hinge's centre slides freely
+    /// (a gauge freedom), and its child's markers slide back.
+    fn vector(&self, model: &ChainModel, layout: &Layout) -> Option<(Vector3<f64>, usize)> {
+        let across = |s: usize, v: Vector3<f64>| match model.segments[s].joint.as_ref() {
+            Some(j) if matches!(j.kind, JointKind::Hinge | JointKind::ParallelHinge) => {
+                let u = j.first_axis().into_inner();
+                v - u * u.dot(&v)
+            }
+            _ => v,
+        };
+        match *self {
+            Self::Length { segment, .. } => {
+                let j = model.segments.get(segment)?.joint.as_ref()?;
+                Some((across(segment, j.center.coords), layout.joint[segment]))
+            }
+            Self::MarkerRadius { marker, .. } => {
+                let s = *layout.marker_segment.get(marker)?;
+                let first: usize = model.segments[..s].iter().map(|x| x.markers.len()).sum();
+                let p = model.segments[s].markers.get(marker - first)?;
+                Some((across(s, p.coords), layout.marker[marker]))
+            }
+        }
+    }
+}
+
+/// The priors' share of the cost.
+fn prior_cost(model: &ChainModel, layout: &Layout, priors: &[ChainPrior]) -> f64 {
+    priors
+        .iter()
+        .filter_map(|p| {
+            let (v, _) = p.vector(model, layout)?;
+            Some(0.5 * p.weight() * (v.norm() - p.target()).powi(2))
+        })
+        .sum()
+}
+
+/// Adds the priors' normal equations (Gauss–Newton) to the model's block.
+fn add_priors(
+    model: &ChainModel,
+    layout: &Layout,
+    priors: &[ChainPrior],
+    u: &mut DMatrix<f64>,
+    bg: &mut DVector<f64>,
+) {
+    for p in priors {
+        let Some((v, g)) = p.vector(model, layout) else {
+            continue;
+        };
+        let Some(dir) = v.try_normalize(1e-9) else {
+            continue;
+        };
+        let r = v.norm() - p.target();
+        for a in 0..3 {
+            bg[g + a] -= p.weight() * r * dir[a];
+            for b in 0..3 {
+                u[(g + a, g + b)] += p.weight() * dir[a] * dir[b];
+            }
+        }
+    }
+}
+
 /// Why a chain fit stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ChainStop {
@@ -805,7 +916,38 @@ pub fn fit_chain(
     start: &[ChainPose],
     options: &ChainOptions,
 ) -> Result<ChainFit, FitError> {
+    fit_chain_with_priors(model, observed, start, options, &[])
+}
+
+/// [`fit_chain`] with weak priors on some of its lengths ([`ChainPrior`]).
+///
+/// # Errors
+/// As [`fit_chain`]; also [`FitErrorKind::Shape`] for a prior on a
+/// segment that has no joint, and [`FitErrorKind::NonFinite`] for a prior
+/// that is not finite or has a negative weight.
+pub fn fit_chain_with_priors(
+    model: &ChainModel,
+    observed: &[Vec<Option<Point3<f64>>>],
+    start: &[ChainPose],
+    options: &ChainOptions,
+    priors: &[ChainPrior],
+) -> Result<ChainFit, FitError> {
     check_model(model, observed)?;
+    let layout = Layout::new(model);
+    for p in priors {
+        if p.vector(model, &layout).is_none() {
+            return Err(FitError::new(
+                FitErrorKind::Shape,
+                format!("a length prior on a joint or marker the chain does not have: {p:?}"),
+            ));
+        }
+        if !(p.weight() >= 0.0 && p.weight().is_finite() && p.target().is_finite()) {
+            return Err(FitError::new(
+                FitErrorKind::NonFinite,
+                format!("a length prior that is not finite: {p:?}"),
+            ));
+        }
+    }
     let n_frames = observed.first().map_or(0, Vec::len);
     if start.len() != n_frames || start.iter().any(|p| p.joints.len() != model.segments.len()) {
         return Err(FitError::new(
@@ -817,18 +959,18 @@ pub fn fit_chain(
             ),
         ));
     }
-    let layout = Layout::new(model);
     let mut model = model.clone();
     tie_axes(&mut model);
     let frames: Vec<Vec<Option<Point3<f64>>>> = (0..n_frames)
         .map(|f| observed.iter().map(|m| m[f]).collect())
         .collect();
     let total_cost = |model: &ChainModel, poses: &[ChainPose]| -> f64 {
-        frames
+        let data: f64 = frames
             .par_iter()
             .zip(poses)
             .map(|(o, p)| frame_cost(model, p, o, options.huber_mm))
-            .sum()
+            .sum();
+        data + prior_cost(model, &layout, priors)
     };
     let mut poses = start.to_vec();
     let mut cost = total_cost(&model, &poses);
@@ -872,6 +1014,8 @@ pub fn fit_chain(
                 },
             );
         let blocks: Vec<FrameBlock> = blocks.into_iter().flatten().collect();
+        let (mut u, mut bg) = (u, bg);
+        add_priors(&model, &layout, priors, &mut u, &mut bg);
         loop {
             let Some((dg, df)) = schur_step(&u, &bg, &blocks, lambda) else {
                 lambda *= 10.0;
@@ -1374,6 +1518,115 @@ mod tests {
         .unwrap();
         let (c_plain, _) = lab_axes(&plain.model, &plain.poses[0], 1);
         assert!((c_plain - c_clean).norm() > (c_rob - c_clean).norm());
+    }
+
+    #[test]
+    fn a_length_prior_holds_a_still_joint_and_yields_to_a_moving_one() {
+        let truth = finger(JointKind::TwoAxis {
+            free_beta: false,
+            offset: false,
+        });
+        // The proximal phalanx's length (MCP to PIP centre, in the lab at
+        // frame 0: it carries no gauge) and the PIP's error across its axis.
+        let pp_length = |m: &ChainModel, p: &ChainPose| {
+            let k = kinematics(m, p);
+            let (c, u) = (k.center[2], k.u[2]);
+            // The foot of the perpendicular from the MCP's centre.
+            let d = k.center[1] - c;
+            (c + u * u.dot(&d) - k.center[1]).norm()
+        };
+        let true_length = truth.segments[2]
+            .joint
+            .as_ref()
+            .unwrap()
+            .center
+            .coords
+            .norm();
+        // σ_prior 2 mm against the 0.29 mm marker noise, weighted as one
+        // sample, or as every frame (300) holding that length.
+        let prior = |length: f64, frames: f64| ChainPrior::Length {
+            segment: 2,
+            length,
+            weight: frames * (0.29f64 / 2.0).powi(2),
+        };
+        // The PIP held still: its marker moves with the proximal phalanx, so
+        // no motion says where its centre is.
+        let mut still = motion(&truth, 300);
+        for p in &mut still {
+            p.joints[2].angles[0] = 0.5;
+        }
+        let obs = observe(&truth, &still, 1.0, 3);
+        let opts = ChainOptions::default();
+        let want = true_length + 5.0;
+        let held = fit_chain_with_priors(
+            &perturbed(&truth),
+            &obs,
+            &still,
+            &opts,
+            &[prior(want, 300.0)],
+        )
+        .unwrap();
+        let got = pp_length(&held.model, &held.poses[0]);
+        assert!(
+            (got - want).abs() < 0.2,
+            "a still PIP at {got} mm, the prior {want}"
+        );
+        // Moving, a prior 5 mm off weighted as one sample barely pulls it
+        // from where the motion puts it.
+        let moving = motion(&truth, 300);
+        let obs = observe(&truth, &moving, 1.0, 4);
+        let free = fit_chain(&perturbed(&truth), &obs, &moving, &opts).unwrap();
+        let with = fit_chain_with_priors(
+            &perturbed(&truth),
+            &obs,
+            &moving,
+            &opts,
+            &[prior(want, 1.0)],
+        )
+        .unwrap();
+        let free_len = pp_length(&free.model, &free.poses[0]);
+        let with_len = pp_length(&with.model, &with.poses[0]);
+        assert!(
+            (free_len - true_length).abs() < 0.5,
+            "free {free_len} vs {true_length}"
+        );
+        assert!(
+            (with_len - free_len).abs() < 0.3,
+            "pulled from {free_len} to {with_len} mm"
+        );
+        // A marker's radius prior works the same way: none of them pulls a
+        // determined marker.
+        let radius = ChainPrior::MarkerRadius {
+            marker: 5,
+            length: truth.segments[2].markers[0].coords.norm() + 5.0,
+            weight: (0.29f64 / 2.0).powi(2),
+        };
+        let with_r =
+            fit_chain_with_priors(&perturbed(&truth), &obs, &moving, &opts, &[radius]).unwrap();
+        let r_len = pp_length(&with_r.model, &with_r.poses[0]);
+        assert!(
+            (r_len - free_len).abs() < 0.3,
+            "radius prior: {r_len} vs {free_len}"
+        );
+        // A prior on the root, on a marker the chain lacks, or not finite, is refused.
+        let root = ChainPrior::Length {
+            segment: 0,
+            length: 1.0,
+            weight: 1.0,
+        };
+        let nowhere = ChainPrior::MarkerRadius {
+            marker: 99,
+            length: 1.0,
+            weight: 1.0,
+        };
+        let nan = ChainPrior::Length {
+            segment: 2,
+            length: f64::NAN,
+            weight: 1.0,
+        };
+        for bad in [root, nowhere, nan] {
+            assert!(fit_chain_with_priors(&truth, &obs, &moving, &opts, &[bad]).is_err());
+        }
     }
 
     #[test]

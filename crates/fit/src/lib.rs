@@ -64,8 +64,9 @@ pub use center::{
     CenterEstimate, CenterFit, CenterMethod, CenterOptions, estimate_center, fit_center,
 };
 pub use chain::{
-    ChainFit, ChainJoint, ChainModel, ChainOptions, ChainPose, ChainSegment, ChainStop,
+    ChainFit, ChainJoint, ChainModel, ChainOptions, ChainPose, ChainPrior, ChainSegment, ChainStop,
     JointAngles, JointKind, chain_markers, chain_segment_poses, fit_chain, fit_chain_pose,
+    fit_chain_with_priors,
 };
 pub use data::Trajectories;
 pub use diag::MarkerRadius;
