@@ -305,6 +305,19 @@ pub enum ChainPrior {
         /// Its weight (see above).
         weight: f64,
     },
+    /// The distance from a joint's centre to one of its parent's markers
+    /// (`marker` numbers the markers segment by segment): for a joint whose
+    /// parent is the root, whose origin is no anatomical point.
+    CentreToMarker {
+        /// The segment whose joint the prior is on.
+        segment: usize,
+        /// A marker of that segment's parent, in the model's order.
+        marker: usize,
+        /// The prior distance, mm.
+        length: f64,
+        /// Its weight (see above).
+        weight: f64,
+    },
     /// The distance from a marker to its segment's origin (the segment's
     /// joint centre). `marker` numbers the markers segment by segment.
     MarkerRadius {
@@ -320,20 +333,29 @@ pub enum ChainPrior {
 impl ChainPrior {
     fn weight(&self) -> f64 {
         match *self {
-            Self::Length { weight, .. } | Self::MarkerRadius { weight, .. } => weight,
+            Self::Length { weight, .. }
+            | Self::CentreToMarker { weight, .. }
+            | Self::MarkerRadius { weight, .. } => weight,
         }
     }
 
     fn target(&self) -> f64 {
         match *self {
-            Self::Length { length, .. } | Self::MarkerRadius { length, .. } => length,
+            Self::Length { length, .. }
+            | Self::CentreToMarker { length, .. }
+            | Self::MarkerRadius { length, .. } => length,
         }
     }
 
-    /// The vector whose length the prior is on, and its first parameter.
+    /// The vector whose length the prior is on, and the first of the three
+    /// parameters of each point it joins, with the sign it enters with.
     /// Across a hinge's axis only: along it a hinge's centre slides freely
     /// (a gauge freedom), and its child's markers slide back.
-    fn vector(&self, model: &ChainModel, layout: &Layout) -> Option<(Vector3<f64>, usize)> {
+    fn vector(
+        &self,
+        model: &ChainModel,
+        layout: &Layout,
+    ) -> Option<(Vector3<f64>, Vec<(usize, f64)>)> {
         let across = |s: usize, v: Vector3<f64>| match model.segments[s].joint.as_ref() {
             Some(j) if matches!(j.kind, JointKind::Hinge | JointKind::ParallelHinge) => {
                 let u = j.first_axis().into_inner();
@@ -341,16 +363,35 @@ impl ChainPrior {
             }
             _ => v,
         };
+        let marker_at = |marker: usize| -> Option<(usize, Vector3<f64>)> {
+            let s = *layout.marker_segment.get(marker)?;
+            let first: usize = model.segments[..s].iter().map(|x| x.markers.len()).sum();
+            Some((s, model.segments[s].markers.get(marker - first)?.coords))
+        };
         match *self {
             Self::Length { segment, .. } => {
                 let j = model.segments.get(segment)?.joint.as_ref()?;
-                Some((across(segment, j.center.coords), layout.joint[segment]))
+                Some((
+                    across(segment, j.center.coords),
+                    vec![(layout.joint[segment], 1.0)],
+                ))
+            }
+            Self::CentreToMarker {
+                segment, marker, ..
+            } => {
+                let seg = model.segments.get(segment)?;
+                let j = seg.joint.as_ref()?;
+                let (s, m) = marker_at(marker)?;
+                (Some(s) == seg.parent).then(|| {
+                    (
+                        j.center.coords - m,
+                        vec![(layout.joint[segment], 1.0), (layout.marker[marker], -1.0)],
+                    )
+                })
             }
             Self::MarkerRadius { marker, .. } => {
-                let s = *layout.marker_segment.get(marker)?;
-                let first: usize = model.segments[..s].iter().map(|x| x.markers.len()).sum();
-                let p = model.segments[s].markers.get(marker - first)?;
-                Some((across(s, p.coords), layout.marker[marker]))
+                let (s, m) = marker_at(marker)?;
+                Some((across(s, m), vec![(layout.marker[marker], 1.0)]))
             }
         }
     }
@@ -376,17 +417,22 @@ fn add_priors(
     bg: &mut DVector<f64>,
 ) {
     for p in priors {
-        let Some((v, g)) = p.vector(model, layout) else {
+        let Some((v, at)) = p.vector(model, layout) else {
             continue;
         };
         let Some(dir) = v.try_normalize(1e-9) else {
             continue;
         };
         let r = v.norm() - p.target();
-        for a in 0..3 {
-            bg[g + a] -= p.weight() * r * dir[a];
-            for b in 0..3 {
-                u[(g + a, g + b)] += p.weight() * dir[a] * dir[b];
+        let w = p.weight();
+        for &(g, sg) in &at {
+            for a in 0..3 {
+                bg[g + a] -= w * r * sg * dir[a];
+                for &(h, sh) in &at {
+                    for b in 0..3 {
+                        u[(g + a, h + b)] += w * sg * sh * dir[a] * dir[b];
+                    }
+                }
             }
         }
     }
@@ -1608,7 +1654,30 @@ mod tests {
             (r_len - free_len).abs() < 0.3,
             "radius prior: {r_len} vs {free_len}"
         );
-        // A prior on the root, on a marker the chain lacks, or not finite, is refused.
+        // And a centre-to-marker prior on the MCP, 5 mm off: the MCP stays.
+        let mcp = |m: &ChainModel, p: &ChainPose| lab_axes(m, p, 1).0;
+        let to_marker = ChainPrior::CentreToMarker {
+            segment: 1,
+            marker: 0,
+            length: (truth.segments[1].joint.as_ref().unwrap().center
+                - truth.segments[0].markers[0])
+                .norm()
+                + 5.0,
+            weight: (0.29f64 / 2.0).powi(2),
+        };
+        let with_m =
+            fit_chain_with_priors(&perturbed(&truth), &obs, &moving, &opts, &[to_marker]).unwrap();
+        let moved =
+            (mcp(&with_m.model, &with_m.poses[0]) - mcp(&free.model, &free.poses[0])).norm();
+        assert!(moved < 0.3, "the MCP moved {moved} mm");
+        // A prior on the root, on a marker the chain lacks or not on the
+        // joint's parent, or not finite, is refused.
+        let not_parent = ChainPrior::CentreToMarker {
+            segment: 2,
+            marker: 0,
+            length: 1.0,
+            weight: 1.0,
+        };
         let root = ChainPrior::Length {
             segment: 0,
             length: 1.0,
@@ -1624,7 +1693,7 @@ mod tests {
             length: f64::NAN,
             weight: 1.0,
         };
-        for bad in [root, nowhere, nan] {
+        for bad in [root, nowhere, nan, not_parent] {
             assert!(fit_chain_with_priors(&truth, &obs, &moving, &opts, &[bad]).is_err());
         }
     }
