@@ -355,7 +355,7 @@ impl ChainPrior {
         &self,
         model: &ChainModel,
         layout: &Layout,
-    ) -> Option<(Vector3<f64>, Vec<(usize, f64)>)> {
+    ) -> Option<(Vector3<f64>, Vec<Signed>)> {
         let across = |s: usize, v: Vector3<f64>| match model.segments[s].joint.as_ref() {
             Some(j) if matches!(j.kind, JointKind::Hinge | JointKind::ParallelHinge) => {
                 let u = j.first_axis().into_inner();
@@ -396,6 +396,9 @@ impl ChainPrior {
         }
     }
 }
+
+/// A point's first parameter, and the sign it enters a prior's vector with.
+type Signed = (usize, f64);
 
 /// The priors' share of the cost.
 fn prior_cost(model: &ChainModel, layout: &Layout, priors: &[ChainPrior]) -> f64 {
