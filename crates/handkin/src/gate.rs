@@ -174,6 +174,12 @@ impl AxisLayout {
     pub fn expected_deg(&self, rom_deg: f64) -> f64 {
         axis_limit_deg(&self.clean(rom_deg), self.noise_sd_mm)
     }
+
+    /// The expected error of the axis's place (its point across the axis,
+    /// where a hinge's centre lies) at range `rom_deg`, mm.
+    pub fn expected_point_mm(&self, rom_deg: f64) -> f64 {
+        axis_point_limit_mm(&self.clean(rom_deg), self.noise_sd_mm)
+    }
 }
 
 /// The first-order precision limit of a centre, mm: σ·sqrt(trace((JᵀJ)⁻¹))
@@ -208,6 +214,16 @@ pub fn axis_limit_deg(clean: &[Vec<Point3<f64>>], sigma: f64) -> f64 {
         Some(inv) if inv[(0, 0)] + inv[(1, 1)] >= 0.0 => {
             (sigma * (inv[(0, 0)] + inv[(1, 1)]).sqrt()).to_degrees()
         }
+        _ => f64::INFINITY,
+    }
+}
+
+/// The first-order precision limit of an axis's place across it, mm: the
+/// offset block of the same normal matrix as [`axis_limit_deg`].
+pub fn axis_point_limit_mm(clean: &[Vec<Point3<f64>>], sigma: f64) -> f64 {
+    let jtj = circle_normal_matrix(clean);
+    match jtj.try_inverse() {
+        Some(inv) if inv[(2, 2)] + inv[(3, 3)] >= 0.0 => sigma * (inv[(2, 2)] + inv[(3, 3)]).sqrt(),
         _ => f64::INFINITY,
     }
 }
@@ -427,6 +443,23 @@ mod tests {
             ok.warning.is_none() && ok.rom_needed_deg.is_none(),
             "{ok:?}"
         );
+    }
+
+    #[test]
+    fn a_hinge_place_is_known_from_a_wide_arc_and_not_from_a_still_one() {
+        // One nail marker 15 mm from a DIP axis, 0.3 mm noise, 600 frames.
+        let layout = AxisLayout {
+            markers: vec![Vector3::new(15.0, 0.0, 2.0)],
+            frames: 600,
+            noise_sd_mm: 0.3,
+        };
+        let wide = layout.expected_point_mm(60.0);
+        let narrow = layout.expected_point_mm(3.0);
+        // A 60-degree arc places the axis to a few tenths of a millimetre; a
+        // 3-degree arc, hardly at all (the error grows about as 1/range²).
+        assert!(wide < 0.5, "{wide}");
+        assert!(narrow > 20.0 * wide, "{narrow} vs {wide}");
+        assert!(narrow > 2.0, "{narrow}");
     }
 
     #[test]

@@ -313,6 +313,11 @@ pub struct JointJson {
     /// this joint's fit saw (calibration only).
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub rom_check: Vec<crate::gate::RomCheck>,
+    /// What places the joint (whole-chain calibration only): `"data"`, its
+    /// markers' motion, or `"prior"`, the hand's proportions, where the
+    /// motion says less about it than they do.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub determined: Option<String>,
 }
 
 /// One segment of the model file: its markers in its own technical frame.

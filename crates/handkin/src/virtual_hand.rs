@@ -2081,6 +2081,7 @@ fn truth(
                 }),
                 confidence: None,
                 rom_check: Vec::new(),
+                determined: None,
             },
         );
     }

@@ -30,7 +30,8 @@ use std::collections::BTreeMap;
 
 use handkin_fit::{
     ChainJoint, ChainModel, ChainOptions, ChainPose, ChainSegment, ChainStop, JointAngles,
-    JointKind, chain_markers, chain_segment_poses, fit_chain, fit_chain_pose, fit_rigid,
+    JointKind, chain_markers, chain_segment_poses, fit_chain_pose, fit_chain_with_priors,
+    fit_rigid,
 };
 use handkin_io::MarkerData;
 use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
@@ -121,6 +122,22 @@ fn nodes(protocol: &Protocol, source: &str) -> Result<Vec<Node>, Error> {
         });
     }
     Ok(out)
+}
+
+/// The chain's segments, for the start.
+fn tree(nodes: &[Node]) -> super::chain_start::Tree {
+    let mut first = Vec::with_capacity(nodes.len());
+    let mut m = 0;
+    for n in nodes {
+        first.push(m);
+        m += n.labels.len();
+    }
+    super::chain_start::Tree {
+        segs: nodes.iter().map(|n| n.seg).collect(),
+        parents: nodes.iter().map(|n| n.parent).collect(),
+        first,
+        counts: nodes.iter().map(|n| n.labels.len()).collect(),
+    }
 }
 
 /// The kind of each joint: the protocol's model (the paper's by default:
@@ -307,7 +324,8 @@ fn functional_start(
     opts: &CalibrationOptions,
     nodes: &mut [Node],
     source: &str,
-) -> Result<(ChainModel, Vec<ChainPose>), Error> {
+    hand_mm: f64,
+) -> Result<FunctionalStart, Error> {
     use handkin_fit::{
         AxisMethod, AxisOptions, CenterMethod, CenterOptions, Trajectories, fit_axis, fit_center,
         track_segment,
@@ -322,6 +340,7 @@ fn functional_start(
     let counts: Vec<usize> = nodes.iter().map(|n| n.labels.len()).collect();
     let markers_of = |i: usize| &observed[first[i]..first[i] + counts[i]];
     let mut first_is_flexion = vec![true; nodes.len()];
+    let mut starts: Vec<Option<String>> = vec![None; nodes.len()];
     let root_t = Trajectories::unlabelled(markers_of(0).to_vec())
         .map_err(|e| Error::fit(format!("{source}: {} (the chain's root)", nodes[0].seg), e))?;
     let root = track_segment(&root_t)
@@ -332,6 +351,8 @@ fn functional_start(
             nodes[0].seg
         )));
     };
+    let anatomy = &super::chain_start::Anatomy::new(&root.reference, hand_mm);
+    let tree = tree(nodes);
     let mut model = ChainModel {
         segments: vec![ChainSegment {
             parent: None,
@@ -369,78 +390,113 @@ fn functional_start(
                     .collect()
             })
             .collect();
-        let t =
-            Trajectories::unlabelled(local.clone()).map_err(|e| start_error(source, joint, e))?;
         let k = kind(joint, protocol, opts);
-        let cj = match k {
-            JointKind::Hinge | JointKind::ParallelHinge => {
-                let held = (k == JointKind::ParallelHinge)
-                    .then(|| {
-                        model.segments[parent]
-                            .joint
-                            .as_ref()
-                            .map(|j| j.first_axis())
-                    })
-                    .flatten();
-                let axis = match held {
-                    Some(d) => handkin_fit::axis::fit_axis_held(
-                        &t,
-                        &d,
-                        &AxisOptions::with_method(AxisMethod::Geometric),
-                    ),
-                    None => fit_axis(&t, &AxisOptions::with_method(AxisMethod::Geometric)),
-                }
+        let from_motion = || -> Result<(ChainJoint, bool), Error> {
+            let t = Trajectories::unlabelled(local.clone())
                 .map_err(|e| start_error(source, joint, e))?;
-                let u = axis.direction;
-                let foot = axis.point.coords - u.into_inner() * axis.point.coords.dot(&u);
-                if k == JointKind::ParallelHinge {
-                    ChainJoint::parallel_hinge(Point3::from(foot))
-                } else {
-                    ChainJoint::hinge(Point3::from(foot), u)
+            let mut fif = first_is_flexion[i];
+            let cj = match k {
+                JointKind::Hinge | JointKind::ParallelHinge => {
+                    let held = (k == JointKind::ParallelHinge)
+                        .then(|| {
+                            model.segments[parent]
+                                .joint
+                                .as_ref()
+                                .map(|j| j.first_axis())
+                        })
+                        .flatten();
+                    let axis = match held {
+                        Some(d) => handkin_fit::axis::fit_axis_held(
+                            &t,
+                            &d,
+                            &AxisOptions::with_method(AxisMethod::Geometric),
+                        ),
+                        None => fit_axis(&t, &AxisOptions::with_method(AxisMethod::Geometric)),
+                    }
+                    .map_err(|e| start_error(source, joint, e))?;
+                    let u = axis.direction;
+                    let foot = axis.point.coords - u.into_inner() * axis.point.coords.dot(&u);
+                    if k == JointKind::ParallelHinge {
+                        ChainJoint::parallel_hinge(Point3::from(foot))
+                    } else {
+                        ChainJoint::hinge(Point3::from(foot), u)
+                    }
                 }
-            }
-            JointKind::TwoAxis { .. } | JointKind::Ball => {
-                let c = fit_center(&t, &CenterOptions::with_method(CenterMethod::Geometric))
-                    .map_err(|e| start_error(source, joint, e))?
-                    .center;
-                let (flexion, abduction) = motion_axes(&local, &c);
-                match k {
-                    JointKind::TwoAxis { free_beta, offset } => {
-                        // With two or more markers the child's rotations are
-                        // known through a ball joint, and the two-axis fit of
-                        // the hierarchical calibration gives both axes and
-                        // which is fixed in the parent; with one, the axes
-                        // come from the motion, abduction fixed in the parent
-                        // (the virtual hand's default convention).
-                        let fitted = (counts[i] >= 2)
-                            .then(|| {
-                                two_axis_from_rotations(
-                                    &model, observed, &poses, i, parent, c, &local, free_beta,
-                                )
-                            })
-                            .flatten();
-                        match fitted {
-                            Some((u, v)) => {
-                                first_is_flexion[i] =
-                                    u.dot(&flexion).abs() >= v.dot(&flexion).abs();
-                                ChainJoint::two_axis(c, u, v, free_beta, offset.then_some(0.0))
-                            }
-                            None => {
-                                first_is_flexion[i] = false;
-                                ChainJoint::two_axis(
-                                    c,
-                                    abduction,
-                                    flexion,
-                                    free_beta,
-                                    offset.then_some(0.0),
-                                )
+                JointKind::TwoAxis { .. } | JointKind::Ball => {
+                    let c = fit_center(&t, &CenterOptions::with_method(CenterMethod::Geometric))
+                        .map_err(|e| start_error(source, joint, e))?
+                        .center;
+                    let (flexion, abduction) = motion_axes(&local, &c);
+                    match k {
+                        JointKind::TwoAxis { free_beta, offset } => {
+                            // With two or more markers the child's rotations are
+                            // known through a ball joint, and the two-axis fit of
+                            // the hierarchical calibration gives both axes and
+                            // which is fixed in the parent; with one, the axes
+                            // come from the motion, abduction fixed in the parent
+                            // (the virtual hand's default convention).
+                            let fitted = (counts[i] >= 2)
+                                .then(|| {
+                                    two_axis_from_rotations(
+                                        &model, observed, &poses, i, parent, c, &local, free_beta,
+                                    )
+                                })
+                                .flatten();
+                            match fitted {
+                                Some((u, v)) => {
+                                    fif = u.dot(&flexion).abs() >= v.dot(&flexion).abs();
+                                    ChainJoint::two_axis(c, u, v, free_beta, offset.then_some(0.0))
+                                }
+                                None => {
+                                    fif = false;
+                                    ChainJoint::two_axis(
+                                        c,
+                                        abduction,
+                                        flexion,
+                                        free_beta,
+                                        offset.then_some(0.0),
+                                    )
+                                }
                             }
                         }
+                        _ => ChainJoint::ball(c),
                     }
-                    _ => ChainJoint::ball(c),
                 }
+            };
+            Ok((cj, fif))
+        };
+        let distal = super::chain_start::distal_markers(
+            &model,
+            observed,
+            &poses,
+            &tree,
+            i,
+            parent,
+        );
+        let attempt = from_motion().and_then(|(cj, fif)| {
+            super::chain_start::plausible(&cj, nodes[i].seg, nodes[parent].seg, &local, anatomy)
+                .map_err(|why| request(format!("{source}: {joint} (the chain's functional start): {why}")))
+                .map(|()| (cj, fif))
+        });
+        let (cj, fif) = match attempt {
+            Ok(found) => found,
+            Err(e) => {
+                let head = format!("{source}: {joint} (the chain's functional start): ");
+                let text = e.to_string();
+                starts[i] = Some(text.strip_prefix(&head).unwrap_or(&text).to_string());
+                super::chain_start::anatomical_joint(
+                    &model,
+                    &tree,
+                    &first_is_flexion,
+                    i,
+                    parent,
+                    &distal,
+                    k,
+                    anatomy,
+                )
             }
         };
+        first_is_flexion[i] = fif;
         let origin = cj.center.coords;
         let markers = local
             .iter()
@@ -459,9 +515,23 @@ fn functional_start(
     for (n, f) in nodes.iter_mut().zip(first_is_flexion) {
         n.first_is_flexion = f;
     }
+    relabel(&model, &poses, &mut *nodes);
     orient(&mut model, &mut poses, &mut *nodes, protocol.side);
     let poses = refit_states(&model, observed, &poses, nodes.len());
-    Ok((model, poses))
+    Ok(FunctionalStart {
+        model,
+        poses,
+        anatomical: starts,
+    })
+}
+
+/// What the functional start gives: the model, every frame's state, and,
+/// per segment, why its joint was started from the anatomical guess
+/// (`None` where its own motion placed it).
+struct FunctionalStart {
+    model: ChainModel,
+    poses: Vec<ChainPose>,
+    anatomical: Vec<Option<String>>,
 }
 
 type Axis = Unit<Vector3<f64>>;
@@ -575,6 +645,63 @@ fn motion_axes(
     (Unit::new_normalize(d.cross(&t1)), Unit::new_normalize(t1))
 }
 
+/// Labels each two-axis joint's axes, distal joints first: flexion is the
+/// axis more nearly parallel to the flexion axes of the joints beyond it (a
+/// finger's PIP for its MCP, the thumb's MCP for the TM, the fingers' MCPs
+/// for the wrist), as the hierarchical calibration labels them; where no
+/// joint lies beyond, the axis whose angle spans the larger range.
+fn relabel(model: &ChainModel, poses: &[ChainPose], nodes: &mut [Node]) {
+    let lab = chain_segment_poses(model, &poses[0]);
+    let n = nodes.len();
+    for i in (1..n).rev() {
+        let Some(j) = model.segments[i].joint.as_ref() else {
+            continue;
+        };
+        let (Some(parent), JointKind::TwoAxis { .. }) = (nodes[i].parent, j.kind) else {
+            continue;
+        };
+        let u = lab[parent].rotation * j.first_axis().into_inner();
+        let v = lab[i].rotation * j.second_axis().into_inner();
+        let mut reference: Option<Vector3<f64>> = None;
+        for k in i + 1..n {
+            if nodes[k].parent != Some(i) {
+                continue;
+            }
+            let Some(jk) = model.segments[k].joint.as_ref() else {
+                continue;
+            };
+            let flex = match jk.kind {
+                JointKind::Hinge | JointKind::ParallelHinge => {
+                    lab[i].rotation * jk.first_axis().into_inner()
+                }
+                JointKind::TwoAxis { .. } if nodes[k].first_is_flexion => {
+                    lab[i].rotation * jk.first_axis().into_inner()
+                }
+                JointKind::TwoAxis { .. } => lab[k].rotation * jk.second_axis().into_inner(),
+                JointKind::Ball => continue,
+            };
+            reference = Some(match reference {
+                Some(r) if r.dot(&flex) < 0.0 => r - flex,
+                Some(r) => r + flex,
+                None => flex,
+            });
+        }
+        nodes[i].first_is_flexion = match reference {
+            Some(r) => u.dot(&r).abs() >= v.dot(&r).abs(),
+            None => {
+                let spread = |a: usize| {
+                    let (lo, hi) = poses.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+                        let x = p.joints[i].angles[a];
+                        (lo.min(x), hi.max(x))
+                    });
+                    hi - lo
+                };
+                spread(0) >= spread(1)
+            }
+        };
+    }
+}
+
 /// Orients every axis as the hierarchical calibration does: positive
 /// flexion moves the distal part away from the dorsal side (where the
 /// markers are), and positive abduction is radial. A flipped axis flips its
@@ -640,15 +767,6 @@ fn orient(
                 let r1 = UnitQuaternion::from_axis_angle(&u, poses[0].joints[i].angles[0]);
                 let v_now = parent_rot * (r1 * j.second_axis().into_inner());
                 let u_lab = parent_rot * u.into_inner();
-                // Flexion is the axis more nearly parallel to the digit's
-                // next hinge, as the hierarchical calibration labels it.
-                if let Some(h) = next.and_then(|k| {
-                    let jk = model.segments[k].joint.as_ref()?;
-                    matches!(jk.kind, JointKind::Hinge | JointKind::ParallelHinge)
-                        .then(|| lab[i].rotation * jk.first_axis().into_inner())
-                }) {
-                    nodes[i].first_is_flexion = u_lab.dot(&h).abs() >= v_now.dot(&h).abs();
-                }
                 let (flex, abd) = if nodes[i].first_is_flexion {
                     (u_lab, v_now)
                 } else {
@@ -808,18 +926,28 @@ pub(super) fn calibrate_chain(
         .iter()
         .map(|w| format!("{source}: {w}"))
         .collect();
-    let (start, coarse_start) = if hierarchical {
+    let tracks: Vec<&[Option<Point3<f64>>]> = observed
+        .iter()
+        .skip(nodes[0].labels.len())
+        .map(Vec::as_slice)
+        .collect();
+    let span_hand_mm = super::chain_start::hand_length_from_span(&tracks)
+        .unwrap_or(super::anthropometry::REFERENCE_HAND_LENGTH_MM);
+    let (start, coarse_start, anatomical) = if hierarchical {
         let (start, pose0, w) = hierarchical_start(data, protocol, opts, &mut nodes)?;
         warnings = w;
         let poses = start_poses(&start, &coarse, &pose0, &IK);
-        (start, poses)
+        (start, poses, vec![None; nodes.len()])
     } else {
-        for (j, why) in protocol.skipped_joints() {
-            warnings.push(format!("{source}: {j} is not calibrated: {why}"));
-        }
-        functional_start(&coarse, protocol, opts, &mut nodes, &source)?
+        warnings.extend(skipped_warning(protocol, &source));
+        let fs = functional_start(&coarse, protocol, opts, &mut nodes, &source, span_hand_mm)?;
+        (fs.model, fs.poses, fs.anatomical)
     };
-    let huber = (2.5 * median(residual_norms(&start, &coarse_start, &coarse))).max(HUBER_MIN_MM);
+    let tree = tree(&nodes);
+    let residual_median = median(residual_norms(&start, &coarse_start, &coarse));
+    let huber = (2.5 * residual_median).max(HUBER_MIN_MM);
+    // The median length of a 3-D Gaussian residual is about 1.54 σ.
+    let noise_mm = (residual_median / 1.54).max(0.05);
     let robust = ChainOptions {
         huber_mm: Some(huber),
         max_iterations: 100,
@@ -828,8 +956,64 @@ pub(super) fn calibrate_chain(
         step_tolerance: 1e-3,
     };
     let fail = |e| Error::fit(format!("{source}: chain fit"), e);
-    let mut fit = fit_chain(&start, &coarse, &coarse_start, &robust).map_err(fail)?;
-    if stride > 1 {
+    // The coarse fit holds the joints the start could not place from their
+    // own motion; then the data say which joints they determine.
+    let started_by_anatomy: Vec<usize> = (1..nodes.len())
+        .filter(|&i| anatomical[i].is_some())
+        .collect();
+    let coarse_priors = super::chain_priors::priors(
+        &tree,
+        &start,
+        &started_by_anatomy,
+        span_hand_mm,
+        noise_mm,
+        coarse.first().map_or(0, Vec::len),
+    );
+    let mut fit =
+        fit_chain_with_priors(&start, &coarse, &coarse_start, &robust, &coarse_priors).map_err(fail)?;
+    let first_is_flexion: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
+    let coarse_rate = data.rate_hz / stride as f64;
+    let determine = |fit: &handkin_fit::ChainFit, hand_mm: f64| {
+        super::chain_priors::determine(
+            &tree,
+            &fit.model,
+            &fit.poses,
+            &fit.marker_rms_mm,
+            &first_is_flexion,
+            coarse_rate,
+            n_frames,
+            hand_mm,
+        )
+    };
+    let first_look = determine(&fit, span_hand_mm);
+    let hand_mm = super::chain_priors::hand_length_from_model(&tree, &fit.model, &first_look)
+        .unwrap_or(span_hand_mm);
+    let determined = determine(&fit, hand_mm);
+    // Held: what the data do not determine, and what the coarse fit put
+    // where no hand has a joint.
+    let mut implausible: Vec<Option<String>> = vec![None; nodes.len()];
+    let mut held: Vec<usize> = Vec::new();
+    for i in 1..nodes.len() {
+        if let Err(why) = super::chain_start::plausible_fitted(&fit.model, &tree, i, hand_mm) {
+            implausible[i] = Some(why);
+        }
+        if implausible[i].is_some() || determined[i].as_ref().is_none_or(|d| d.by_prior()) {
+            held.push(i);
+        }
+    }
+    // A held joint whose coarse place is implausible is held where the start put it.
+    let prior_model = {
+        let mut m = fit.model.clone();
+        for &i in &held {
+            if implausible[i].is_some() {
+                m.segments[i].joint = start.segments[i].joint.clone();
+            }
+        }
+        m
+    };
+    let fine_priors =
+        super::chain_priors::priors(&tree, &prior_model, &held, hand_mm, noise_mm, n_frames);
+    if stride > 1 || fine_priors != coarse_priors {
         let poses: Vec<ChainPose> = (0..n_frames)
             .into_par_iter()
             .map(|f| {
@@ -839,8 +1023,61 @@ pub(super) fn calibrate_chain(
             })
             .collect();
         let coarse_iterations = fit.iterations;
-        fit = fit_chain(&fit.model, &observed, &poses, &robust).map_err(fail)?;
+        fit = fit_chain_with_priors(&fit.model, &observed, &poses, &robust, &fine_priors)
+            .map_err(fail)?;
         fit.iterations += coarse_iterations;
+    }
+    // A joint the fine fit moved to where no hand has one is held where the
+    // start put it, and the fit run once more.
+    let strays: Vec<usize> = (1..nodes.len())
+        .filter(|i| !held.contains(i))
+        .filter(|&i| {
+            super::chain_start::plausible_fitted(&fit.model, &tree, i, hand_mm)
+                .map_err(|why| implausible[i] = Some(why))
+                .is_err()
+        })
+        .collect();
+    if !strays.is_empty() {
+        held.extend(&strays);
+        held.sort_unstable();
+        let mut m = prior_model.clone();
+        for &i in &strays {
+            m.segments[i].joint = start.segments[i].joint.clone();
+        }
+        let priors = super::chain_priors::priors(&tree, &m, &held, hand_mm, noise_mm, n_frames);
+        let before = fit.iterations;
+        fit = fit_chain_with_priors(&fit.model, &observed, &fit.poses, &robust, &priors)
+            .map_err(fail)?;
+        fit.iterations += before;
+    }
+    // Labels and signs from the fitted chain, not the start's.
+    relabel(&fit.model, &fit.poses, &mut nodes);
+    orient(&mut fit.model, &mut fit.poses, &mut nodes, protocol.side);
+    let prior_held: Vec<(JointId, &super::chain_priors::Determination)> = held
+        .iter()
+        .filter_map(|&i| Some((nodes[i].joint?, determined[i].as_ref()?)))
+        .collect();
+    for i in 1..nodes.len() {
+        if let (Some(why), Some(j)) = (&implausible[i], nodes[i].joint) {
+            warnings.push(format!(
+                "{source}: chain fit: {j} is held by the hand's proportions: its fit put it where no hand has \
+                 a joint ({why})"
+            ));
+        }
+    }
+    if let Some(w) = prior_warning(&source, &prior_held) {
+        warnings.push(w);
+    }
+    let started: Vec<String> = (1..nodes.len())
+        .filter_map(|i| Some(nodes[i].joint?.id()).filter(|_| anatomical[i].is_some()))
+        .collect();
+    if !started.is_empty() {
+        warnings.push(format!(
+            "{source}: chain fit: {} started from a hand of standard proportions, not from {} own motion \
+             (see each joint's quality: start)",
+            started.join(", "),
+            if started.len() == 1 { "its" } else { "their" }
+        ));
     }
     if opts.bootstrap > 0 {
         warnings.push(format!(
@@ -862,8 +1099,91 @@ pub(super) fn calibrate_chain(
             fit.outliers
         ));
     }
+    let mut determined = determined;
+    for &i in &held {
+        if let Some(d) = determined[i].as_mut() {
+            d.held = true;
+        }
+    }
+    let extras = ChainExtras {
+        determined,
+        anatomical,
+        hand_mm,
+    };
     Ok(model_file(
-        data, protocol, opts, &nodes, &fit, &observed, huber, warnings,
+        data, protocol, opts, &nodes, &fit, &observed, huber, warnings, &extras,
+    ))
+}
+
+/// What the model file records of each joint beyond its geometry.
+struct ChainExtras {
+    determined: Vec<Option<super::chain_priors::Determination>>,
+    anatomical: Vec<Option<String>>,
+    hand_mm: f64,
+}
+
+/// The joints a protocol leaves out, in one warning: the digits together,
+/// the wrist on its own.
+fn skipped_warning(protocol: &Protocol, source: &str) -> Option<String> {
+    let skipped = protocol.skipped_joints();
+    if skipped.is_empty() {
+        return None;
+    }
+    let mut reasons: Vec<String> = Vec::new();
+    for (_, why) in &skipped {
+        if !reasons.contains(why) {
+            reasons.push(why.clone());
+        }
+    }
+    let names: Vec<String> = skipped.iter().map(|(j, _)| j.id()).collect();
+    Some(format!(
+        "{source}: not calibrated, as the protocol leaves them out: {} ({})",
+        names.join(", "),
+        reasons.join("; ")
+    ))
+}
+
+/// The one warning that names every prior-determined joint, with what
+/// would determine it.
+fn prior_warning(
+    source: &str,
+    held: &[(JointId, &super::chain_priors::Determination)],
+) -> Option<String> {
+    if held.is_empty() {
+        return None;
+    }
+    let each: Vec<String> = held
+        .iter()
+        .map(|(j, d)| {
+            let more = match d.rom_needed_deg {
+                _ if d.rom_deg >= super::chain_priors::MAX_RANGE_DEG => {
+                    "its fitted angle spins through a half turn or more, so its markers do not hold it"
+                        .to_string()
+                }
+                Some(r) => format!("{r:.0} deg of flexion would determine it"),
+                None => format!(
+                    "no flexion range up to {:.0} deg would: more markers beyond it would",
+                    crate::gate::MAX_ROM_DEG
+                ),
+            };
+            let expected = if d.expected_mm.is_finite() {
+                format!("{:.1} mm", d.expected_mm)
+            } else {
+                "unbounded".to_string()
+            };
+            format!(
+                "{j} (moved {:.0} deg; expected centre error {expected}, prior {:.1} mm; {more})",
+                d.rom_deg, d.prior_sd_mm
+            )
+        })
+        .collect();
+    Some(format!(
+        "{source}: chain fit: the motion does not determine {} joint{}, so the hand's proportions place \
+         {} (determined: \"prior\"): {}",
+        held.len(),
+        if held.len() == 1 { "" } else { "s" },
+        if held.len() == 1 { "it" } else { "them" },
+        each.join("; ")
     ))
 }
 
@@ -878,6 +1198,7 @@ fn model_file(
     observed: &[Vec<Option<Point3<f64>>>],
     huber: f64,
     warnings: Vec<String>,
+    extras: &ChainExtras,
 ) -> Calibration {
     let model = &fit.model;
     let pose0 = &fit.poses[0];
@@ -986,6 +1307,7 @@ fn model_file(
             Some(a) => (a - flexion * flexion.dot(&a)).normalize(),
             None => (distal - flexion * flexion.dot(&distal)).normalize(),
         };
+        let d = extras.determined[i].as_ref();
         let child_rms = {
             let r = &fit.marker_rms_mm[first[i]..first[i] + seg.markers.len()];
             (r.iter().map(|x| x * x).sum::<f64>() / r.len().max(1) as f64).sqrt()
@@ -1017,9 +1339,22 @@ fn model_file(
                     "fixed_in_parent": chain_segments[i].first_axis,
                     "beta_deg": cj.beta.to_degrees(),
                     "child_marker_rms_mm": child_rms,
+                    "start": match &extras.anatomical[i] {
+                        Some(_) => "a hand of standard proportions",
+                        None => "its own motion",
+                    },
+                    "start_note": extras.anatomical[i],
+                    "expected_center_error_mm": d.map(|d| d.expected_mm).filter(|x| x.is_finite()),
+                    "prior_sd_mm": d.map(|d| d.prior_sd_mm),
+                    "flexion_rom_deg": d.map(|d| d.rom_deg),
+                    "abduction_rom_deg": d.and_then(|d| d.abduction_rom_deg),
+                    "hand_length_mm": extras.hand_mm,
                 })])),
                 confidence: None,
-                rom_check: Vec::new(),
+                rom_check: d.map(|d| rom_check(joint, d, &opts.targets)).into_iter().collect(),
+                determined: Some(
+                    if d.is_none_or(|d| d.by_prior()) { "prior" } else { "data" }.to_string(),
+                ),
             },
         );
         residuals.push(ResidualSeries {
@@ -1066,6 +1401,24 @@ fn model_file(
         residuals,
         rate_hz: data.rate_hz,
         first_frame: data.first_frame,
+    }
+}
+
+/// The range-of-motion gate's check of a chain joint: its centre (2-DoF
+/// and ball joints) or its axis (hinges), for the range its fitted angles span.
+fn rom_check(
+    joint: JointId,
+    d: &super::chain_priors::Determination,
+    targets: &crate::gate::Targets,
+) -> crate::gate::RomCheck {
+    let name = super::joint_name(joint);
+    match &d.layout {
+        super::chain_priors::Layout::Center(l) => {
+            crate::gate::check_center(&name, l, d.rom_deg, targets.center_mm)
+        }
+        super::chain_priors::Layout::Axis(l) => {
+            crate::gate::check_axis(&format!("{name} flexion"), l, d.rom_deg, targets.axis_deg)
+        }
     }
 }
 

@@ -74,10 +74,13 @@
 //!    finished model: centres that lie beyond their segments, segments
 //!    whose markers are not rigid.
 
+pub mod anthropometry;
 mod bootstrap;
 mod centres;
 mod chain;
 mod chain_fit;
+mod chain_priors;
+mod chain_start;
 mod hinges;
 pub mod plausibility;
 mod reference;
@@ -838,6 +841,7 @@ fn hierarchical(
                 })),
                 confidence: confidence.get(&j).cloned(),
                 rom_check: checks.remove(&j).unwrap_or_default(),
+                determined: None,
             },
         );
     }
