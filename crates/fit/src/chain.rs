@@ -318,6 +318,22 @@ pub enum ChainPrior {
         /// Its weight (see above).
         weight: f64,
     },
+    /// A joint's first axis (a hinge's axis) parallel, or perpendicular,
+    /// to its parent joint's axis that is fixed in the parent segment (a
+    /// hinge's axis, a two-axis joint's second axis): `0.5 · weight ·
+    /// (length · |u × a|)²`, or with `u · a`, the tilt as the distance it
+    /// moves a point `length` from the joint. Both axes turn with any gauge
+    /// of the coordinates, so only the geometry can meet it.
+    AxisToParent {
+        /// The segment whose joint the prior is on.
+        segment: usize,
+        /// Parallel (else perpendicular) to the parent's axis.
+        parallel: bool,
+        /// The lever arm that turns the tilt into millimetres.
+        length: f64,
+        /// Its weight (see above).
+        weight: f64,
+    },
     /// The distance from a marker to its segment's origin (the segment's
     /// joint centre). `marker` numbers the markers segment by segment.
     MarkerRadius {
@@ -335,6 +351,7 @@ impl ChainPrior {
         match *self {
             Self::Length { weight, .. }
             | Self::CentreToMarker { weight, .. }
+            | Self::AxisToParent { weight, .. }
             | Self::MarkerRadius { weight, .. } => weight,
         }
     }
@@ -343,6 +360,7 @@ impl ChainPrior {
         match *self {
             Self::Length { length, .. }
             | Self::CentreToMarker { length, .. }
+            | Self::AxisToParent { length, .. }
             | Self::MarkerRadius { length, .. } => length,
         }
     }
@@ -351,11 +369,7 @@ impl ChainPrior {
     /// parameters of each point it joins, with the sign it enters with.
     /// Across a hinge's axis only: along it a hinge's centre slides freely
     /// (a gauge freedom), and its child's markers slide back.
-    fn vector(
-        &self,
-        model: &ChainModel,
-        layout: &Layout,
-    ) -> Option<(Vector3<f64>, Vec<Signed>)> {
+    fn vector(&self, model: &ChainModel, layout: &Layout) -> Option<(Vector3<f64>, Vec<Signed>)> {
         let across = |s: usize, v: Vector3<f64>| match model.segments[s].joint.as_ref() {
             Some(j) if matches!(j.kind, JointKind::Hinge | JointKind::ParallelHinge) => {
                 let u = j.first_axis().into_inner();
@@ -382,18 +396,65 @@ impl ChainPrior {
                 let seg = model.segments.get(segment)?;
                 let j = seg.joint.as_ref()?;
                 let (s, m) = marker_at(marker)?;
-                (Some(s) == seg.parent).then(|| {
-                    (
-                        j.center.coords - m,
-                        vec![(layout.joint[segment], 1.0), (layout.marker[marker], -1.0)],
-                    )
-                })
+                // Only the centre answers to the prior: the parent's markers
+                // are what it is measured from, and their template is the
+                // data's to fix.
+                (Some(s) == seg.parent)
+                    .then(|| (j.center.coords - m, vec![(layout.joint[segment], 1.0)]))
             }
             Self::MarkerRadius { marker, .. } => {
                 let (s, m) = marker_at(marker)?;
                 Some((across(s, m), vec![(layout.marker[marker], 1.0)]))
             }
+            Self::AxisToParent { .. } => None,
         }
+    }
+
+    /// An axis prior's residual (`length · (u × a)`, or `length · (u · a)`
+    /// in its first component) and its Jacobian in the joint's three axis
+    /// parameters (a small turn ω of the axes moves u by ω × u), with the
+    /// first of those parameters. The parent's axis is held: it is the
+    /// data's to fix.
+    fn axis_residual(
+        &self,
+        model: &ChainModel,
+        layout: &Layout,
+    ) -> Option<(Vector3<f64>, Matrix3<f64>, usize)> {
+        let Self::AxisToParent {
+            segment,
+            parallel,
+            length,
+            ..
+        } = *self
+        else {
+            return None;
+        };
+        let seg = model.segments.get(segment)?;
+        let j = seg.joint.as_ref()?;
+        if !matches!(j.kind, JointKind::Hinge | JointKind::TwoAxis { .. }) {
+            return None;
+        }
+        let pj = model.segments.get(seg.parent?)?.joint.as_ref()?;
+        let a = match pj.kind {
+            JointKind::Hinge | JointKind::ParallelHinge => pj.first_axis().into_inner(),
+            JointKind::TwoAxis { .. } => pj.second_axis().into_inner(),
+            JointKind::Ball => return None,
+        };
+        let u = j.first_axis().into_inner();
+        let turn = |e: usize| Vector3::ith(e, 1.0).cross(&u);
+        let (r, jac) = if parallel {
+            (
+                length * u.cross(&a),
+                Matrix3::from_columns(&[0, 1, 2].map(|e| length * turn(e).cross(&a))),
+            )
+        } else {
+            let mut jac = Matrix3::zeros();
+            for e in 0..3 {
+                jac[(0, e)] = length * turn(e).dot(&a);
+            }
+            (Vector3::new(length * u.dot(&a), 0.0, 0.0), jac)
+        };
+        Some((r, jac, layout.joint[segment] + 3))
     }
 }
 
@@ -405,6 +466,9 @@ fn prior_cost(model: &ChainModel, layout: &Layout, priors: &[ChainPrior]) -> f64
     priors
         .iter()
         .filter_map(|p| {
+            if let Some((r, _, _)) = p.axis_residual(model, layout) {
+                return Some(0.5 * p.weight() * r.norm_squared());
+            }
             let (v, _) = p.vector(model, layout)?;
             Some(0.5 * p.weight() * (v.norm() - p.target()).powi(2))
         })
@@ -420,6 +484,18 @@ fn add_priors(
     bg: &mut DVector<f64>,
 ) {
     for p in priors {
+        if let Some((r, jac, g)) = p.axis_residual(model, layout) {
+            let w = p.weight();
+            let jtj = jac.transpose() * jac;
+            let jtr = jac.transpose() * r;
+            for a in 0..3 {
+                bg[g + a] -= w * jtr[a];
+                for b in 0..3 {
+                    u[(g + a, g + b)] += w * jtj[(a, b)];
+                }
+            }
+            continue;
+        }
         let Some((v, at)) = p.vector(model, layout) else {
             continue;
         };
@@ -984,7 +1060,7 @@ pub fn fit_chain_with_priors(
     check_model(model, observed)?;
     let layout = Layout::new(model);
     for p in priors {
-        if p.vector(model, &layout).is_none() {
+        if p.vector(model, &layout).is_none() && p.axis_residual(model, &layout).is_none() {
             return Err(FitError::new(
                 FitErrorKind::Shape,
                 format!("a length prior on a joint or marker the chain does not have: {p:?}"),
@@ -1619,6 +1695,37 @@ mod tests {
         assert!(
             (got - want).abs() < 0.2,
             "a still PIP at {got} mm, the prior {want}"
+        );
+        // Its axis, which a still hinge leaves free, follows an axis prior:
+        // here, parallel to the MCP's axis fixed in the proximal phalanx.
+        let parallel = ChainPrior::AxisToParent {
+            segment: 2,
+            parallel: true,
+            length: 20.0,
+            weight: 300.0 * (0.29f64 / 2.0).powi(2),
+        };
+        let turned = fit_chain_with_priors(
+            &perturbed(&truth),
+            &obs,
+            &still,
+            &opts,
+            &[prior(want, 300.0), parallel],
+        )
+        .unwrap();
+        let pip_u = turned.model.segments[2]
+            .joint
+            .as_ref()
+            .unwrap()
+            .first_axis();
+        let mcp_v = turned.model.segments[1]
+            .joint
+            .as_ref()
+            .unwrap()
+            .second_axis();
+        let apart = pip_u.angle(&mcp_v).to_degrees();
+        assert!(
+            apart.min(180.0 - apart) < 2.0,
+            "PIP axis {apart} deg from the MCP's"
         );
         // Moving, a prior 5 mm off weighted as one sample barely pulls it
         // from where the motion puts it.

@@ -119,7 +119,12 @@ mod tests {
         let h = 180.0;
         let mut lengths: Vec<(SegmentId, f64)> = Finger::ALL
             .iter()
-            .map(|f| (SegmentId::Mp(*f), expected_length_mm(SegmentId::Mp(*f), h).unwrap()))
+            .map(|f| {
+                (
+                    SegmentId::Mp(*f),
+                    expected_length_mm(SegmentId::Mp(*f), h).unwrap(),
+                )
+            })
             .collect();
         // One length ten times too long does not move the median.
         lengths.push((SegmentId::ThumbPp, 10.0 * 0.196 * h));

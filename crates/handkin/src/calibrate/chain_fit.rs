@@ -465,17 +465,14 @@ fn functional_start(
             };
             Ok((cj, fif))
         };
-        let distal = super::chain_start::distal_markers(
-            &model,
-            observed,
-            &poses,
-            &tree,
-            i,
-            parent,
-        );
+        let distal = super::chain_start::distal_markers(&model, observed, &poses, &tree, i, parent);
         let attempt = from_motion().and_then(|(cj, fif)| {
             super::chain_start::plausible(&cj, nodes[i].seg, nodes[parent].seg, &local, anatomy)
-                .map_err(|why| request(format!("{source}: {joint} (the chain's functional start): {why}")))
+                .map_err(|why| {
+                    request(format!(
+                        "{source}: {joint} (the chain's functional start): {why}"
+                    ))
+                })
                 .map(|()| (cj, fif))
         });
         let (cj, fif) = match attempt {
@@ -956,21 +953,14 @@ pub(super) fn calibrate_chain(
         step_tolerance: 1e-3,
     };
     let fail = |e| Error::fit(format!("{source}: chain fit"), e);
-    // The coarse fit holds the joints the start could not place from their
-    // own motion; then the data say which joints they determine.
-    let started_by_anatomy: Vec<usize> = (1..nodes.len())
-        .filter(|&i| anatomical[i].is_some())
-        .collect();
-    let coarse_priors = super::chain_priors::priors(
-        &tree,
-        &start,
-        &started_by_anatomy,
-        span_hand_mm,
-        noise_mm,
-        coarse.first().map_or(0, Vec::len),
-    );
+    // The coarse fit is free; then the data say which joints they
+    // determine, and the others are held from the start on. (Holding the
+    // joints started from the hand's proportions during the first coarse
+    // fit, before the data had spoken, pulled ART's left hand 60 mm askew:
+    // its thumb's points are not where a hand's proportions put them.)
+    let start_fif: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
     let mut fit =
-        fit_chain_with_priors(&start, &coarse, &coarse_start, &robust, &coarse_priors).map_err(fail)?;
+        fit_chain_with_priors(&start, &coarse, &coarse_start, &robust, &[]).map_err(fail)?;
     let first_is_flexion: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
     let coarse_rate = data.rate_hz / stride as f64;
     let determine = |fit: &handkin_fit::ChainFit, hand_mm: f64| {
@@ -978,10 +968,9 @@ pub(super) fn calibrate_chain(
             &tree,
             &fit.model,
             &fit.poses,
-            &fit.marker_rms_mm,
+            &coarse,
             &first_is_flexion,
             coarse_rate,
-            n_frames,
             hand_mm,
         )
     };
@@ -1001,19 +990,26 @@ pub(super) fn calibrate_chain(
             held.push(i);
         }
     }
-    // A held joint whose coarse place is implausible is held where the start put it.
-    let prior_model = {
-        let mut m = fit.model.clone();
-        for &i in &held {
-            if implausible[i].is_some() {
-                m.segments[i].joint = start.segments[i].joint.clone();
-            }
-        }
-        m
+    // The priors of the held joints at the places the hand's proportions
+    // give them on `model`, weighed as `frames` samples.
+    let hold = |model: &ChainModel,
+                seen: &[Vec<Option<Point3<f64>>>],
+                poses: &[ChainPose],
+                held: &[usize],
+                frames: usize| {
+        let at = places(model, seen, poses, &tree, &nodes, held, hand_mm);
+        super::chain_priors::priors(&tree, model, &at, &start_fif, hand_mm, noise_mm, frames)
     };
-    let fine_priors =
-        super::chain_priors::priors(&tree, &prior_model, &held, hand_mm, noise_mm, n_frames);
-    if stride > 1 || fine_priors != coarse_priors {
+    // With joints held, the coarse fit again from the start, holding them
+    // from the outset, so that no joint the free fit sent astray pulls the rest.
+    if !held.is_empty() {
+        let n_coarse = coarse.first().map_or(0, Vec::len);
+        let priors = hold(&start, &coarse, &coarse_start, &held, n_coarse);
+        fit = fit_chain_with_priors(&start, &coarse, &coarse_start, &robust, &priors)
+            .map_err(fail)?;
+    }
+    let fine_priors = hold(&fit.model, &coarse, &fit.poses, &held, n_frames);
+    if stride > 1 || !fine_priors.is_empty() {
         let poses: Vec<ChainPose> = (0..n_frames)
             .into_par_iter()
             .map(|f| {
@@ -1040,11 +1036,7 @@ pub(super) fn calibrate_chain(
     if !strays.is_empty() {
         held.extend(&strays);
         held.sort_unstable();
-        let mut m = prior_model.clone();
-        for &i in &strays {
-            m.segments[i].joint = start.segments[i].joint.clone();
-        }
-        let priors = super::chain_priors::priors(&tree, &m, &held, hand_mm, noise_mm, n_frames);
+        let priors = hold(&fit.model, &observed, &fit.poses, &held, n_frames);
         let before = fit.iterations;
         fit = fit_chain_with_priors(&fit.model, &observed, &fit.poses, &robust, &priors)
             .map_err(fail)?;
@@ -1113,6 +1105,57 @@ pub(super) fn calibrate_chain(
     Ok(model_file(
         data, protocol, opts, &nodes, &fit, &observed, huber, warnings, &extras,
     ))
+}
+
+/// Where the hand's proportions put each joint in `held`, in the model's
+/// coordinates: [`super::chain_start::anatomical_joint`] on the model's
+/// parent, and the child's markers' first samples carried into it (`poses`
+/// are the states of the frames of `observed`).
+fn places(
+    model: &ChainModel,
+    observed: &[Vec<Option<Point3<f64>>>],
+    poses: &[ChainPose],
+    tree: &super::chain_start::Tree,
+    nodes: &[Node],
+    held: &[usize],
+    hand_mm: f64,
+) -> Vec<super::chain_priors::Place> {
+    let anatomy = super::chain_start::Anatomy::new(&model.segments[0].markers, hand_mm);
+    let fif: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
+    held.iter()
+        .filter_map(|&i| {
+            let parent = tree.parents[i]?;
+            let kind = model.segments[i].joint.as_ref()?.kind;
+            let distal =
+                super::chain_start::distal_markers(model, observed, poses, tree, i, parent);
+            let (guess, _) = super::chain_start::anatomical_joint(
+                model, tree, &fif, i, parent, &distal, kind, &anatomy,
+            );
+            let u = model.segments[i]
+                .joint
+                .as_ref()
+                .map(|j| j.first_axis().into_inner())?;
+            let hinge = matches!(kind, JointKind::Hinge | JointKind::ParallelHinge);
+            let radii = distal
+                .iter()
+                .filter(|d| d.segment == i)
+                .map(|d| {
+                    let v = d.at - guess.center;
+                    let r = if hinge {
+                        (v - u * u.dot(&v)).norm()
+                    } else {
+                        v.norm()
+                    };
+                    (d.marker, r)
+                })
+                .collect();
+            Some(super::chain_priors::Place {
+                segment: i,
+                centre: guess.center,
+                radii,
+            })
+        })
+        .collect()
 }
 
 /// What the model file records of each joint beyond its geometry.
@@ -1351,9 +1394,17 @@ fn model_file(
                     "hand_length_mm": extras.hand_mm,
                 })])),
                 confidence: None,
-                rom_check: d.map(|d| rom_check(joint, d, &opts.targets)).into_iter().collect(),
+                rom_check: d
+                    .map(|d| rom_check(joint, d, &opts.targets))
+                    .into_iter()
+                    .collect(),
                 determined: Some(
-                    if d.is_none_or(|d| d.by_prior()) { "prior" } else { "data" }.to_string(),
+                    if d.is_none_or(|d| d.by_prior()) {
+                        "prior"
+                    } else {
+                        "data"
+                    }
+                    .to_string(),
                 ),
             },
         );

@@ -30,7 +30,7 @@
 //! sample would not hold it. Determined joints carry no prior at all.
 
 use handkin_fit::{ChainModel, ChainPose, ChainPrior, JointKind, chain_segment_poses};
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 
 use super::anthropometry::{PRIOR_SD_FRACTION, length_ratio};
 use super::chain_start::Tree;
@@ -102,41 +102,83 @@ pub(super) fn prior_sd_mm(tree: &Tree, model: &ChainModel, i: usize, hand_mm: f6
     }
 }
 
-/// The priors of the joints in `held` (segment indices), weighed as
-/// `frames` samples each against marker noise `noise_mm` (per coordinate).
+/// Where the hand's proportions put a held joint, in its parent's
+/// coordinates: its centre, and each of its child's markers' distance from
+/// it (across the axis, for a hinge), by marker index in the chain's order.
+#[derive(Debug, Clone)]
+pub(super) struct Place {
+    pub(super) segment: usize,
+    pub(super) centre: Point3<f64>,
+    pub(super) radii: Vec<(usize, f64)>,
+}
+
+/// The priors of the held joints, at the places the hand's proportions
+/// give them, weighed as `frames` samples each against marker noise
+/// `noise_mm` (per coordinate):
+/// - a parent that is a digit's segment: the parent's length from the
+///   proportions, and the child's markers' distances from the centre;
+/// - a parent that is the root: the centre's distances to its markers.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn priors(
     tree: &Tree,
     model: &ChainModel,
-    held: &[usize],
+    places: &[Place],
+    first_is_flexion: &[bool],
     hand_mm: f64,
     noise_mm: f64,
     frames: usize,
 ) -> Vec<ChainPrior> {
     let mut out = Vec::new();
-    for &i in held {
+    for place in places {
+        let i = place.segment;
         let Some(parent) = tree.parents[i] else {
-            continue;
-        };
-        let Some(j) = model.segments[i].joint.as_ref() else {
             continue;
         };
         let sd = prior_sd_mm(tree, model, i, hand_mm);
         let weight = frames as f64 * (noise_mm / sd).powi(2);
+        // A held hinge's axis: parallel to its parent joint's flexion axis
+        // where that is fixed in the parent segment, else across its
+        // abduction axis (a digit flexes about nearly parallel axes).
+        let own = model.segments[i].joint.as_ref().map(|j| j.kind);
+        let parent_kind = model.segments[parent].joint.as_ref().map(|j| j.kind);
+        let parallel = match parent_kind {
+            Some(JointKind::Hinge | JointKind::ParallelHinge) => Some(true),
+            Some(JointKind::TwoAxis { .. }) => Some(!first_is_flexion[parent]),
+            _ => None,
+        };
+        if let (Some(JointKind::Hinge), Some(parallel)) = (own, parallel) {
+            let lever = length_ratio(tree.segs[i]).map_or(20.0, |r| r * hand_mm);
+            out.push(ChainPrior::AxisToParent {
+                segment: i,
+                parallel,
+                length: lever,
+                weight,
+            });
+        }
         match (
             length_ratio(tree.segs[parent]),
             &model.segments[parent].joint,
         ) {
-            (Some(r), Some(_)) => out.push(ChainPrior::Length {
-                segment: i,
-                length: r * hand_mm,
-                weight,
-            }),
+            (Some(r), Some(_)) => {
+                out.push(ChainPrior::Length {
+                    segment: i,
+                    length: r * hand_mm,
+                    weight,
+                });
+                for &(marker, length) in &place.radii {
+                    out.push(ChainPrior::MarkerRadius {
+                        marker,
+                        length,
+                        weight,
+                    });
+                }
+            }
             _ => {
                 for (k, m) in model.segments[parent].markers.iter().enumerate() {
                     out.push(ChainPrior::CentreToMarker {
                         segment: i,
                         marker: tree.first[parent] + k,
-                        length: (j.center - m).norm(),
+                        length: (place.centre - m).norm(),
                         weight,
                     });
                 }
@@ -167,14 +209,15 @@ pub(super) fn determine(
     tree: &Tree,
     model: &ChainModel,
     poses: &[ChainPose],
-    marker_rms_mm: &[f64],
+    observed: &[Vec<Option<Point3<f64>>>],
     first_is_flexion: &[bool],
     rate_hz: f64,
-    frames: usize,
     hand_mm: f64,
 ) -> Vec<Option<Determination>> {
     let n = tree.segs.len();
     let lab = chain_segment_poses(model, &poses[0]);
+    let (marker_rms_mm, marker_tau) = residual_stats(model, poses, observed);
+    let n_frames = poses.len();
     (0..n)
         .map(|i| {
             let j = model.segments[i].joint.as_ref()?;
@@ -183,6 +226,7 @@ pub(super) fn determine(
             // reference frame, and their residual noise.
             let mut markers: Vec<Vector3<f64>> = Vec::new();
             let mut sq = Vec::new();
+            let mut taus = Vec::new();
             for &s in &subtree {
                 for (k, m) in model.segments[s].markers.iter().enumerate() {
                     let at = lab[i].inverse_transform_point(&(lab[s] * m));
@@ -191,6 +235,7 @@ pub(super) fn determine(
                     if r.is_finite() {
                         sq.push(r * r);
                     }
+                    taus.push(marker_tau[tree.first[s] + k]);
                 }
             }
             if markers.is_empty() {
@@ -198,6 +243,9 @@ pub(super) fn determine(
             }
             let rms = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();
             let noise = (rms / 3f64.sqrt()).max(0.01);
+            let tau = (taus.iter().sum::<f64>() / taus.len() as f64).max(1.0);
+            // Residuals correlated over time count as fewer samples.
+            let frames = ((n_frames as f64 / tau).round() as usize).max(2);
             let series = |a: usize| -> Vec<Option<f64>> {
                 poses.iter().map(|p| Some(p.joints[i].angles[a])).collect()
             };
@@ -299,6 +347,82 @@ pub(super) fn determine(
             })
         })
         .collect()
+}
+
+/// Each marker's RMS residual (mm) and the integrated autocorrelation time
+/// of its residuals (in frames, at least 1): `1 + 2 Σ ρ_k`, summed until
+/// ρ_k first falls below 0.05 (Bartlett's effective sample size is the
+/// frames over it). Averaged over the three coordinates.
+fn residual_stats(
+    model: &ChainModel,
+    poses: &[ChainPose],
+    observed: &[Vec<Option<Point3<f64>>>],
+) -> (Vec<f64>, Vec<f64>) {
+    let n_markers = observed.len();
+    let mut resid: Vec<Vec<Option<Vector3<f64>>>> =
+        vec![Vec::with_capacity(poses.len()); n_markers];
+    for (f, p) in poses.iter().enumerate() {
+        for (m, q) in handkin_fit::chain_markers(model, p).iter().enumerate() {
+            resid[m].push(observed[m][f].map(|o| q - o));
+        }
+    }
+    let rms = resid
+        .iter()
+        .map(|r| {
+            let v: Vec<f64> = r.iter().flatten().map(|x| x.norm_squared()).collect();
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                (v.iter().sum::<f64>() / v.len() as f64).sqrt()
+            }
+        })
+        .collect();
+    let tau = resid
+        .iter()
+        .map(|r| {
+            let per: Vec<f64> = (0..3)
+                .map(|c| {
+                    let x: Vec<Option<f64>> = r.iter().map(|v| v.map(|v| v[c])).collect();
+                    autocorrelation_time(&x)
+                })
+                .collect();
+            per.iter().sum::<f64>() / 3.0
+        })
+        .collect();
+    (rms, tau)
+}
+
+/// `1 + 2 Σ ρ_k` of a series with gaps (pairs with a gap are skipped), up
+/// to the first lag whose ρ falls below 0.05, or a quarter of the series.
+fn autocorrelation_time(x: &[Option<f64>]) -> f64 {
+    let vals: Vec<f64> = x.iter().flatten().copied().collect();
+    if vals.len() < 8 {
+        return 1.0;
+    }
+    let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+    let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64;
+    if !(var > 0.0) {
+        return 1.0;
+    }
+    let mut tau = 1.0;
+    for k in 1..x.len() / 4 {
+        let (mut s, mut n) = (0.0, 0usize);
+        for f in k..x.len() {
+            if let (Some(a), Some(b)) = (x[f], x[f - k]) {
+                s += (a - mean) * (b - mean);
+                n += 1;
+            }
+        }
+        if n == 0 {
+            break;
+        }
+        let rho = s / n as f64 / var;
+        if rho < 0.05 {
+            break;
+        }
+        tau += 2.0 * rho;
+    }
+    tau
 }
 
 /// The hand length that the data-determined segments' lengths give, mm:

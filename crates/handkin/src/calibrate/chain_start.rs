@@ -115,6 +115,17 @@ fn nominal_length(seg: SegmentId, hand_mm: f64) -> f64 {
     }
 }
 
+/// A marker beyond a joint, in the joint's parent's coordinates.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Distal {
+    /// Its segment.
+    pub(super) segment: usize,
+    /// Its index in the chain's marker order.
+    pub(super) marker: usize,
+    /// Its first sample, in the parent's coordinates.
+    pub(super) at: Point3<f64>,
+}
+
 /// The first sample of each marker of segment `i` and the segments below
 /// it, in the parent's coordinates, with its segment: the nearest segment's
 /// first. A sample of a later frame is carried by the parent's pose there.
@@ -125,7 +136,7 @@ pub(super) fn distal_markers(
     tree: &Tree,
     i: usize,
     parent: usize,
-) -> Vec<(usize, Point3<f64>)> {
+) -> Vec<Distal> {
     let mut out = Vec::new();
     for s in tree.subtree(i) {
         for m in tree.first[s]..tree.first[s] + tree.counts[s] {
@@ -137,7 +148,11 @@ pub(super) fn distal_markers(
                 continue;
             };
             let at = chain_segment_poses(model, &poses[f])[parent];
-            out.push((s, at.inverse_transform_point(&x)));
+            out.push(Distal {
+                segment: s,
+                marker: m,
+                at: at.inverse_transform_point(&x),
+            });
         }
     }
     out
@@ -235,12 +250,12 @@ pub(super) fn anatomical_joint(
     first_is_flexion: &[bool],
     i: usize,
     parent: usize,
-    distal: &[(usize, Point3<f64>)],
+    distal: &[Distal],
     kind: JointKind,
     a: &Anatomy,
 ) -> (ChainJoint, bool) {
     let h = a.hand_mm;
-    let near = distal.first().copied();
+    let near = distal.first().map(|d| (d.segment, d.at));
     let parent_joint = model.segments[parent].joint.as_ref();
     let centre = match (length_ratio(tree.segs[parent]), parent_joint) {
         (Some(r), Some(_)) => {
