@@ -187,47 +187,157 @@ fn a_sparse_chain_models_segments_are_placed_in_every_frame() {
     }
 }
 
-#[test]
-fn the_art_hand_recording_calibrates_as_a_chain() {
-    // ART's human-hand C3D (c3d.org sample 37): 61 points, four per finger
-    // (ART's model joint positions, not skin markers), no forearm triad.
-    // It lives outside the repository; skip without it.
+/// ART's human-hand C3D (c3d.org sample 37): 61 points, four per digit
+/// (ART's model joint positions, not skin markers), no forearm triad. It
+/// lives outside the repository; `None` without it.
+fn art_recording() -> Option<handkin_io::MarkerData> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../../shared/data/c3dorg/sample_37/ART-Human_hands_real_no6dof.c3d");
     if !path.exists() {
         eprintln!("skipped: {} is absent", path.display());
-        return;
+        return None;
     }
-    let data = handkin::trial::read(&path).unwrap();
-    let toml = r#"
-name = "art-human-left"
-side = "left"
-prefix = "Human4:"
-[segments]
-dorsum = ["LHAN", "LIFI", "LMFI", "LRFI", "LPIN"]
-index_pp = ["LIFM"]
-index_mp = ["LIFO"]
-index_dp = ["LIFT"]
-middle_pp = ["LMFM"]
-middle_mp = ["LMFO"]
-middle_dp = ["LMFT"]
-ring_pp = ["LRFM"]
-ring_mp = ["LRFO"]
-ring_dp = ["LRFT"]
-little_pp = ["LPMI"]
-little_mp = ["LPOU"]
-little_dp = ["LPTI"]
-"#;
-    let p = Protocol::from_toml(toml, "art.toml").unwrap();
-    let model = calibrate(&data, &p, &chain()).unwrap();
-    assert_eq!(model.joints.len(), 12);
-    let info = model.chain.unwrap();
-    // What this file can check without a truth: the chain explains ART's
-    // points, which come from ART's own rigid hand model, to within a few
-    // tenths of a millimetre of their scatter (0.71 mm RMS when written),
-    // and the joints it skips are named.
-    assert!(info.rms_mm < 1.5, "rms {}", info.rms_mm);
-    for skipped in ["wrist", "thumb_tm"] {
-        assert!(model.warnings.iter().any(|w| w.contains(skipped)));
+    Some(handkin::trial::read(&path).unwrap())
+}
+
+/// A shipped protocol, by file name.
+fn shipped(name: &str) -> Protocol {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../protocols")
+        .join(name);
+    Protocol::read(&path).unwrap()
+}
+
+/// ART's point at frame 0, by label (without the prefix).
+fn art_point(data: &handkin_io::MarkerData, label: &str) -> Vector3<f64> {
+    let k = data.marker_index(&format!("Human4:{label}")).unwrap();
+    data.points[k][0].unwrap().coords
+}
+
+/// The distance from a point to a joint's flexion axis line, mm.
+fn off_axis(model: &ModelJson, joint: &str, p: &Vector3<f64>) -> f64 {
+    let j = &model.joints[joint];
+    let (c, u) = (
+        Vector3::from(j.center),
+        Vector3::from(j.axes.flexion).normalize(),
+    );
+    let d = p - c;
+    (d - u * u.dot(&d)).norm()
+}
+
+#[test]
+fn both_art_hands_calibrate_with_their_thumbs_and_every_joint_is_placed_or_named() {
+    let Some(data) = art_recording() else {
+        return;
+    };
+    for (file, side, code) in [
+        ("art-human-left.toml", Side::Left, "L"),
+        ("art-human-right.toml", Side::Right, "R"),
+    ] {
+        let p = shipped(file);
+        // The protocol the hierarchical calibration cannot serve goes through
+        // the chain, and one joint the motion cannot place stops nothing.
+        let model = calibrate(&data, &p, &chain()).unwrap();
+        assert_eq!(model.side, side);
+        // Every joint but the wrist (no forearm) is calibrated, each saying
+        // what placed it; the wrist is named as left out.
+        assert_eq!(model.joints.len(), 15, "{file}");
+        for (id, j) in &model.joints {
+            let d = j.determined.as_deref();
+            assert!(
+                matches!(d, Some("data") | Some("prior")),
+                "{file} {id}: {d:?}"
+            );
+        }
+        assert!(
+            model.warnings.iter().any(|w| w.contains("wrist")),
+            "{file}: {:?}",
+            model.warnings
+        );
+        // Every finger phalanx between its joint centres is 12-70 mm long.
+        for f in ["index", "middle", "ring", "little"] {
+            for (a, b) in [("mcp", "pip"), ("pip", "dip")] {
+                let (ca, cb) = (
+                    Vector3::from(model.joints[&format!("{f}_{a}")].center),
+                    Vector3::from(model.joints[&format!("{f}_{b}")].center),
+                );
+                let l = (ca - cb).norm();
+                assert!((12.0..=70.0).contains(&l), "{file} {f} {a}-{b}: {l} mm");
+            }
+        }
+        // A digit's MCP flexion axis within 30 degrees of its PIP axis, or
+        // the model says it is not.
+        for f in ["index", "middle", "ring", "little"] {
+            let (u, v) = (
+                Vector3::from(model.joints[&format!("{f}_mcp")].axes.flexion),
+                Vector3::from(model.joints[&format!("{f}_pip")].axes.flexion),
+            );
+            let deg = angle_deg(&u.into(), &v.into());
+            let deg = deg.min(180.0 - deg);
+            let warned = model
+                .warnings
+                .iter()
+                .any(|w| w.starts_with(&format!("{f}_mcp flexion axis")));
+            assert!(
+                deg <= 30.0 || warned,
+                "{file} {f}: MCP {deg} deg from PIP, unwarned"
+            );
+            assert!(deg > 30.0 || !warned, "{file} {f}: warned at {deg} deg");
+        }
+        if side == Side::Left {
+            // ART's PIP and DIP points sit at its joints: the left hand's
+            // centres lie within 6 mm of them (the right index and middle
+            // do not yet; see VALIDATION.md).
+            for (f, k) in [
+                ("index", "IF"),
+                ("middle", "MF"),
+                ("ring", "RF"),
+                ("little", "P"),
+            ] {
+                let (pip, dip) = if k == "P" {
+                    ("PMI".to_string(), "POU".to_string())
+                } else {
+                    (format!("{k}M"), format!("{k}O"))
+                };
+                for (joint, label) in [("pip", pip), ("dip", dip)] {
+                    let e = off_axis(
+                        &model,
+                        &format!("{f}_{joint}"),
+                        &art_point(&data, &format!("{code}{label}")),
+                    );
+                    assert!(e < 6.0, "{file} {f}_{joint}: {e} mm from ART's {label}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn a_hand_in_the_wrong_units_is_named_as_a_units_or_scale_problem() {
+    let sim = trial(0.5, 3);
+    for (factor, warned) in [(1.0, false), (2.4, true), (10.0, true)] {
+        let mut data = sim.markers.clone();
+        for track in &mut data.points {
+            for p in track.iter_mut().flatten() {
+                p.coords *= factor;
+            }
+        }
+        // Both methods check the hand's size.
+        for opts in [CalibrationOptions::default(), chain()] {
+            let opts = CalibrationOptions {
+                bootstrap: 0,
+                ..opts
+            };
+            let model = calibrate(&data, &Protocol::paper42(Side::Right), &opts).unwrap();
+            let named = model
+                .warnings
+                .iter()
+                .any(|w| w.starts_with("units or scale"));
+            assert_eq!(
+                named, warned,
+                "x{factor} {:?}: {:?}",
+                opts.method, model.warnings
+            );
+        }
     }
 }

@@ -1447,6 +1447,10 @@ fn model_file(
         .warnings
         .retain(|w| !super::plausibility::is_centre_reach_warning(w));
     model_json.warnings.extend(reach);
+    let splay = super::plausibility::axis_alignment_warnings(&model_json);
+    model_json.warnings.extend(splay);
+    let scale = super::plausibility::scale_warnings(&model_json);
+    model_json.warnings.extend(scale);
     Calibration {
         model: model_json,
         residuals,

@@ -70,7 +70,11 @@ pub(super) struct Determination {
 impl Determination {
     /// Whether the prior, not the data, places the joint.
     pub(super) fn by_prior(&self) -> bool {
-        self.held || self.rom_deg >= MAX_RANGE_DEG || !(self.expected_mm <= self.prior_sd_mm)
+        // An expected error that is NaN counts as not determined.
+        let determined = self.expected_mm.partial_cmp(&self.prior_sd_mm)
+            != Some(std::cmp::Ordering::Greater)
+            && self.expected_mm.is_finite();
+        self.held || self.rom_deg >= MAX_RANGE_DEG || !determined
     }
 }
 
@@ -401,7 +405,7 @@ fn autocorrelation_time(x: &[Option<f64>]) -> f64 {
     }
     let mean = vals.iter().sum::<f64>() / vals.len() as f64;
     let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / vals.len() as f64;
-    if !(var > 0.0) {
+    if var.is_nan() || var <= 0.0 {
         return 1.0;
     }
     let mut tau = 1.0;

@@ -139,8 +139,10 @@ pub(super) fn distal_markers(
 ) -> Vec<Distal> {
     let mut out = Vec::new();
     for s in tree.subtree(i) {
-        for m in tree.first[s]..tree.first[s] + tree.counts[s] {
-            let Some((f, x)) = observed[m]
+        let first = tree.first[s];
+        for (k, track) in observed[first..first + tree.counts[s]].iter().enumerate() {
+            let m = first + k;
+            let Some((f, x)) = track
                 .iter()
                 .enumerate()
                 .find_map(|(f, x)| x.map(|x| (f, x)))

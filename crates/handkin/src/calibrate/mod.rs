@@ -892,6 +892,9 @@ fn hierarchical(
     };
     c.warnings
         .extend(plausibility::centre_reach_warnings(&model));
+    c.warnings
+        .extend(plausibility::axis_alignment_warnings(&model));
+    c.warnings.extend(plausibility::scale_warnings(&model));
     model.warnings = crate::each_once(c.warnings);
     Ok(Calibration {
         model,

@@ -52,6 +52,22 @@
 //! 1.01 (the TM centre from the dorsum's markers), the next 0.91 (a DIP
 //! centre from its nail marker).
 //!
+//! # Axes that a digit's flexion shares
+//! A digit flexes about nearly parallel axes. An MCP flexion axis more than
+//! [`AXIS_SPLAY_MAX_DEG`] from its PIP axis, or a PIP axis as far from its
+//! DIP axis, is warned about ([`axis_alignment_warnings`]): the likeliest
+//! cause is a 2-DoF joint whose two axes came out swapped or turned
+//! together, which the motion did not tell apart.
+//!
+//! # A hand's size, and its units
+//! The phalanges' lengths (joint centre to joint centre) over their ratios
+//! of hand length ([`super::anthropometry`]) give the hand's length, the
+//! median of what each implies. A hand outside
+//! [`super::anthropometry::PLAUSIBLE_HAND_LENGTH_MM`] is named as a units or
+//! scale problem with its factor from an adult hand (a file in cm read as mm
+//! is 10 times too large); a segment outside [`SEGMENT_RATIO_RANGE`] times
+//! what the hand's own length gives it is named ([`scale_warnings`]).
+//!
 //! # Radii of a hand's size
 //! A single-joint fit (`handkin center`, `handkin axis`) knows no segments;
 //! it warns when markers lie farther than [`HAND_RADIUS_MAX_MM`] from the
@@ -69,7 +85,7 @@ use handkin_fit::diag::{MarkerRadius, ROM_WARN_DEG, is_low_rom_warning};
 use handkin_io::{FileFormat, MarkerData, Units};
 use nalgebra::{Matrix3, Point3, Rotation3, SymmetricEigen, Unit, Vector3};
 
-use crate::model::{JointId, ModelJson};
+use crate::model::{JointId, ModelJson, SegmentId};
 
 /// The cut-off of the low-pass applied to an angle series before its range
 /// is taken, Hz: above the 1–2 Hz of the motions of a calibration trial (a
@@ -447,6 +463,107 @@ pub fn rigid_warning(what: &str, rigid_rms_mm: f64, carried: &str) -> Option<Str
              mislabelled marker, an outlying sample) or very noisy, and its frame with it{carried}"
         )
     })
+}
+
+/// The most, in degrees, that a digit's consecutive flexion axes may lie
+/// apart before [`axis_alignment_warnings`] warns.
+pub const AXIS_SPLAY_MAX_DEG: f64 = 30.0;
+
+/// The range, as a multiple of the length a hand of its size gives it, of a
+/// segment that [`scale_warnings`] lets pass.
+pub const SEGMENT_RATIO_RANGE: (f64, f64) = (0.5, 1.8);
+
+/// Warnings for a digit's consecutive flexion axes more than
+/// [`AXIS_SPLAY_MAX_DEG`] apart (see the module docs), for every method.
+pub fn axis_alignment_warnings(model: &ModelJson) -> Vec<String> {
+    let flexion = |j: JointId| {
+        model
+            .joints
+            .get(&j.id())
+            .map(|x| Vector3::from(x.axes.flexion))
+            .and_then(|v| v.try_normalize(1e-12))
+    };
+    let mut pairs = vec![(JointId::ThumbMcp, JointId::ThumbIp)];
+    for f in crate::model::Finger::ALL {
+        pairs.push((JointId::Mcp(f), JointId::Pip(f)));
+        pairs.push((JointId::Pip(f), JointId::Dip(f)));
+    }
+    pairs
+        .into_iter()
+        .filter_map(|(a, b)| {
+            let (u, v) = (flexion(a)?, flexion(b)?);
+            let deg = u.dot(&v).abs().clamp(0.0, 1.0).acos().to_degrees();
+            (deg > AXIS_SPLAY_MAX_DEG).then(|| {
+                let twin = if a.dof() == 2 {
+                    format!(
+                        "; its flexion and abduction axes may be swapped or turned together (check {a}'s \
+                         abduction axis, and record a trial that moves its two degrees of freedom apart)"
+                    )
+                } else {
+                    String::new()
+                };
+                format!(
+                    "{a} flexion axis: {deg:.0} deg from the {b} flexion axis, above {AXIS_SPLAY_MAX_DEG:.0}: a \
+                     digit flexes about nearly parallel axes{twin}"
+                )
+            })
+        })
+        .collect()
+}
+
+/// The phalanges' centre-to-centre lengths the model gives, mm.
+fn segment_lengths(model: &ModelJson) -> Vec<(SegmentId, f64)> {
+    let centre = |j: JointId| model.joints.get(&j.id()).map(|x| Vector3::from(x.center));
+    let mut pairs = vec![
+        (SegmentId::ThumbMc, JointId::ThumbTm, JointId::ThumbMcp),
+        (SegmentId::ThumbPp, JointId::ThumbMcp, JointId::ThumbIp),
+    ];
+    for f in crate::model::Finger::ALL {
+        pairs.push((SegmentId::Pp(f), JointId::Mcp(f), JointId::Pip(f)));
+        pairs.push((SegmentId::Mp(f), JointId::Pip(f), JointId::Dip(f)));
+    }
+    pairs
+        .into_iter()
+        .filter_map(|(s, a, b)| Some((s, (centre(b)? - centre(a)?).norm())))
+        .collect()
+}
+
+/// Warnings for a hand whose size says its units are wrong, and for
+/// segments whose length no hand of its size has (see the module docs).
+pub fn scale_warnings(model: &ModelJson) -> Vec<String> {
+    use super::anthropometry::{
+        PLAUSIBLE_HAND_LENGTH_MM, REFERENCE_HAND_LENGTH_MM, expected_length_mm, hand_length_from,
+    };
+    let lengths = segment_lengths(model);
+    let Some(hand) = hand_length_from(&lengths) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let (lo, hi) = PLAUSIBLE_HAND_LENGTH_MM;
+    if !(lo..=hi).contains(&hand) {
+        let factor = hand / REFERENCE_HAND_LENGTH_MM;
+        out.push(format!(
+            "units or scale: the hand measures {hand:.0} mm from wrist crease to fingertip by its phalanges, \
+             {factor:.2} times an adult hand ({REFERENCE_HAND_LENGTH_MM:.0} mm; a plausible hand is {lo:.0}-{hi:.0} \
+             mm): check the file's units (a file in cm read as mm is 10 times too large, in inches read as cm \
+             2.54 times), or rescale it"
+        ));
+        return out;
+    }
+    let (a, b) = SEGMENT_RATIO_RANGE;
+    for (seg, l) in lengths {
+        let Some(want) = expected_length_mm(seg, hand) else {
+            continue;
+        };
+        let r = l / want;
+        if !(a..=b).contains(&r) {
+            out.push(format!(
+                "{seg}: {l:.1} mm between its joint centres, {r:.2} times the {want:.0} mm a hand of this size \
+                 ({hand:.0} mm) gives it, outside {a}-{b}: one of its joints is likely misplaced"
+            ));
+        }
+    }
+    out
 }
 
 /// The reason [`centre_reach_warnings`] gives, by which its warnings are known.
