@@ -284,6 +284,7 @@ impl Protocol {
         })?;
         let mut faults = Vec::new();
         let mut segments = BTreeMap::new();
+        let mut declared_empty: Vec<SegmentId> = Vec::new();
         for (id, value) in &raw.segments {
             let Some(seg) = SegmentId::from_id(id) else {
                 faults.push(format!(
@@ -299,11 +300,10 @@ impl Protocol {
                 ));
                 continue;
             };
+            // An empty list is a segment with no markers of its own, posed
+            // through the chain from a marked segment beyond it (checked below).
             if items.is_empty() {
-                faults.push(format!(
-                    "segment {seg} has no markers (list one or more, or leave the segment out)"
-                ));
-                continue;
+                declared_empty.push(seg);
             }
             let mut labels = Vec::new();
             for (k, item) in items.iter().enumerate() {
@@ -335,6 +335,29 @@ impl Protocol {
         }
         // Present means listed, even with a faulty label: one fault per cause.
         let listed = |s: SegmentId| raw.segments.contains_key(&s.id());
+        // A segment listed with no markers needs a marked segment beyond it
+        // in its digit, whose pose the chain carries it by.
+        for (digit, segs) in digits() {
+            for (k, seg) in segs.iter().enumerate() {
+                let empty = declared_empty.contains(seg);
+                let marked_beyond = segs[k + 1..]
+                    .iter()
+                    .any(|b| listed(*b) && !declared_empty.contains(b));
+                if empty && !marked_beyond {
+                    faults.push(format!(
+                        "segment {seg} has no markers and no segment of {digit} beyond it has any: list a \
+                         marker on it or on a segment beyond it, or leave {digit} out"
+                    ));
+                }
+            }
+        }
+        for seg in [SegmentId::Forearm, SegmentId::Dorsum] {
+            if declared_empty.contains(&seg) {
+                faults.push(format!(
+                    "segment {seg} has no markers (list one or more, or leave the segment out)"
+                ));
+            }
+        }
         if !listed(SegmentId::Dorsum) {
             faults.push(
                 "segment dorsum is missing: it is required, every joint hangs on it".to_string(),
@@ -345,7 +368,8 @@ impl Protocol {
                 segs.iter().partition(|s| listed(**s));
             if !present.is_empty() && !absent.is_empty() {
                 faults.push(format!(
-                    "{digit} is listed in part: {} {} but not {} (list all of {}, or none)",
+                    "{digit} is listed in part: {} {} but not {} (list all of {}, a segment without \
+                     markers as [], or none)",
                     ids(&present),
                     if present.len() == 1 {
                         "is there"
@@ -710,7 +734,7 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "p.toml: the index finger is listed in part: index_pp, index_dp are there but not \
-             index_mp (list all of index_pp, index_mp, index_dp, or none)"
+             index_mp (list all of index_pp, index_mp, index_dp, a segment without markers as [], or none)"
         );
         let e = Protocol::from_toml(&without(&["thumb_pp", "thumb_dp"]), "p.toml").unwrap_err();
         assert!(
@@ -724,6 +748,44 @@ mod tests {
                 .starts_with("p.toml: segment dorsum is missing"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_segment_without_markers_is_accepted_when_a_marked_one_lies_beyond_it() {
+        // The glove of ../shared/data/hand_embodiment: no markers on the
+        // middle phalanx, one on the proximal and one on the tip.
+        let text = DEFAULT_TOML.replace(
+            "index_mp = [\"D2_MP1\", \"D2_MP2\", \"D2_MP3\"]",
+            "index_mp = []",
+        );
+        let p = Protocol::from_toml(&text, "glove.toml").unwrap();
+        assert!(p.has(SegmentId::Mp(Finger::Index)));
+        assert!(p.labels(SegmentId::Mp(Finger::Index)).is_empty());
+        // The hierarchical calibration cannot frame it, and says so.
+        assert!(
+            p.hierarchical_faults()
+                .iter()
+                .any(|f| f.starts_with("segment index_mp has 0 markers")),
+            "{:?}",
+            p.hierarchical_faults()
+        );
+        // With nothing marked beyond it, it is refused, and the message
+        // names the way out that the in-part message also gives.
+        let text = DEFAULT_TOML.replace("index_dp = [\"D2_DP\"]", "index_dp = []");
+        let e = Protocol::from_toml(&text, "glove.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(
+                "segment index_dp has no markers and no segment of the index finger beyond it"
+            ),
+            "{e}"
+        );
+        let text = DEFAULT_TOML.replace("index_mp = [\"D2_MP1\", \"D2_MP2\", \"D2_MP3\"]", "");
+        let e = Protocol::from_toml(&text, "glove.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a segment without markers as []"), "{e}");
     }
 
     #[test]
@@ -750,7 +812,7 @@ mod tests {
         let expect = [
             "segment index_dp: label 1 is empty",
             "unknown segment \"pinky_pp\" (expected one of forearm, dorsum,",
-            "segment ring_dp has no markers (list one or more, or leave the segment out)",
+            "segment ring_dp has no markers and no segment of the ring finger beyond it has any",
             "marker \"D2_PP1\" is listed twice on index_pp",
             "marker \"D4_MP3\" is on both ring_mp and little_mp",
             "segment dorsum is missing",

@@ -81,7 +81,8 @@ fn request(msg: String) -> Error {
 
 /// The protocol's segments as a tree, root first.
 fn nodes(protocol: &Protocol, source: &str) -> Result<Vec<Node>, Error> {
-    let present = |s: SegmentId| !protocol.labels(s).is_empty();
+    // Listed, with markers or (a segment posed through the chain) without.
+    let present = |s: SegmentId| protocol.has(s);
     let forearm = protocol.labels(SegmentId::Forearm).len();
     if forearm > 0 && forearm < 3 {
         return Err(request(format!(
@@ -1199,6 +1200,13 @@ fn prior_warning(
         .iter()
         .map(|(j, d)| {
             let more = match d.rom_needed_deg {
+                _ if d.too_still() => format!(
+                    "the markers beyond it move only {:.1} mm against {}, under the {:.1} mm that can show a \
+                     joint: move it",
+                    d.motion_mm,
+                    j.parent(),
+                    d.min_motion_mm
+                ),
                 _ if d.rom_deg >= super::chain_priors::MAX_RANGE_DEG => {
                     "its fitted angle spins through a half turn or more, so its markers do not hold it"
                         .to_string()
@@ -1390,6 +1398,7 @@ fn model_file(
                     "expected_center_error_mm": d.map(|d| d.expected_mm).filter(|x| x.is_finite()),
                     "prior_sd_mm": d.map(|d| d.prior_sd_mm),
                     "flexion_rom_deg": d.map(|d| d.rom_deg),
+                    "marker_motion_mm": d.map(|d| d.motion_mm),
                     "abduction_rom_deg": d.and_then(|d| d.abduction_rom_deg),
                     "hand_length_mm": extras.hand_mm,
                 })])),

@@ -65,16 +65,40 @@ pub(super) struct Determination {
     /// Whether the fine fit holds it by its prior (prior-determined, or put
     /// where no hand has a joint by the coarse fit).
     pub(super) held: bool,
+    /// How far the markers beyond it move against its parent: the RMS
+    /// distance of their samples, in the parent's coordinates, from their
+    /// mean place, mm (the largest over those markers).
+    pub(super) motion_mm: f64,
+    /// The least motion that can show a joint, mm ([`min_motion_mm`]).
+    pub(super) min_motion_mm: f64,
 }
 
+/// The least motion of a joint's markers against its parent, mm, that can
+/// show the joint: [`MIN_MOTION_MM`], or [`MIN_MOTION_NOISE`] times the
+/// markers' noise if that is more. Below it the joint's fitted angles are
+/// noise, however wide they swing.
+pub fn min_motion_mm(noise_mm: f64) -> f64 {
+    MIN_MOTION_MM.max(MIN_MOTION_NOISE * noise_mm)
+}
+
+/// See [`min_motion_mm`].
+pub const MIN_MOTION_MM: f64 = 3.0;
+/// See [`min_motion_mm`].
+pub const MIN_MOTION_NOISE: f64 = 5.0;
+
 impl Determination {
+    /// Whether its markers move too little against its parent to show it.
+    pub(super) fn too_still(&self) -> bool {
+        self.motion_mm < self.min_motion_mm
+    }
+
     /// Whether the prior, not the data, places the joint.
     pub(super) fn by_prior(&self) -> bool {
         // An expected error that is NaN counts as not determined.
         let determined = self.expected_mm.partial_cmp(&self.prior_sd_mm)
             != Some(std::cmp::Ordering::Greater)
             && self.expected_mm.is_finite();
-        self.held || self.rom_deg >= MAX_RANGE_DEG || !determined
+        self.held || self.too_still() || self.rom_deg >= MAX_RANGE_DEG || !determined
     }
 }
 
@@ -348,9 +372,50 @@ pub(super) fn determine(
                 rom_needed_deg: needed,
                 layout,
                 held: false,
+                motion_mm: subtree_motion(model, poses, observed, tree, &subtree, i),
+                min_motion_mm: min_motion_mm(noise),
             })
         })
         .collect()
+}
+
+/// The largest RMS motion of the markers of `subtree` in the coordinates of
+/// segment `i`'s parent, mm: each marker's samples carried by the parent's
+/// fitted pose in their frame, their RMS distance from their mean.
+fn subtree_motion(
+    model: &ChainModel,
+    poses: &[ChainPose],
+    observed: &[Vec<Option<Point3<f64>>>],
+    tree: &Tree,
+    subtree: &[usize],
+    i: usize,
+) -> f64 {
+    let Some(parent) = tree.parents[i] else {
+        return 0.0;
+    };
+    let at: Vec<_> = poses
+        .iter()
+        .map(|p| chain_segment_poses(model, p)[parent])
+        .collect();
+    let mut worst: f64 = 0.0;
+    for &s in subtree {
+        let first = tree.first[s];
+        for track in &observed[first..first + tree.counts[s]] {
+            let local: Vec<Vector3<f64>> = track
+                .iter()
+                .zip(&at)
+                .filter_map(|(x, pose)| x.map(|x| pose.inverse_transform_point(&x).coords))
+                .collect();
+            if local.len() < 2 {
+                continue;
+            }
+            let mean = local.iter().sum::<Vector3<f64>>() / local.len() as f64;
+            let ms =
+                local.iter().map(|v| (v - mean).norm_squared()).sum::<f64>() / local.len() as f64;
+            worst = worst.max(ms.sqrt());
+        }
+    }
+    worst
 }
 
 /// Each marker's RMS residual (mm) and the integrated autocorrelation time
