@@ -286,8 +286,9 @@ fn both_art_hands_calibrate_with_their_thumbs_and_every_joint_is_placed_or_named
         }
         if side == Side::Left {
             // ART's PIP and DIP points sit at its joints: the left hand's
-            // centres lie within 6 mm of them (the right index and middle
-            // do not yet; see VALIDATION.md).
+            // centres lie within 6 mm of them (the right index's do not
+            // yet; see DESIGN.md, "How does the chain start where a joint's
+            // motion cannot place it").
             for (f, k) in [
                 ("index", "IF"),
                 ("middle", "MF"),
@@ -339,5 +340,86 @@ fn a_hand_in_the_wrong_units_is_named_as_a_units_or_scale_problem() {
                 opts.method, model.warnings
             );
         }
+    }
+}
+
+/// What every real-hand calibration must show, right or wrong: every joint
+/// says what placed it; every MCP flexion axis within 30 degrees of its PIP
+/// axis, or warned about; every finger phalanx 12-70 mm, or named by the
+/// scale check.
+fn placed_or_named(model: &ModelJson, what: &str) {
+    for (id, j) in &model.joints {
+        let d = j.determined.as_deref();
+        assert!(
+            matches!(d, Some("data") | Some("prior")),
+            "{what} {id}: {d:?}"
+        );
+    }
+    for f in ["index", "middle", "ring", "little"] {
+        let (u, v) = (
+            Vector3::from(model.joints[&format!("{f}_mcp")].axes.flexion),
+            Vector3::from(model.joints[&format!("{f}_pip")].axes.flexion),
+        );
+        let deg = angle_deg(&u.into(), &v.into());
+        let deg = deg.min(180.0 - deg);
+        let warned = model
+            .warnings
+            .iter()
+            .any(|w| w.starts_with(&format!("{f}_mcp flexion axis")));
+        assert!(
+            deg <= 30.0 || warned,
+            "{what} {f}: MCP {deg} deg from PIP, unwarned"
+        );
+        assert!(deg > 30.0 || !warned, "{what} {f}: warned at {deg} deg");
+        for (a, b, seg) in [("mcp", "pip", "pp"), ("pip", "dip", "mp")] {
+            let (ca, cb) = (
+                Vector3::from(model.joints[&format!("{f}_{a}")].center),
+                Vector3::from(model.joints[&format!("{f}_{b}")].center),
+            );
+            let l = (ca - cb).norm();
+            let named = model
+                .warnings
+                .iter()
+                .any(|w| w.starts_with(&format!("{f}_{seg}: ")));
+            assert!(
+                (12.0..=70.0).contains(&l) || named,
+                "{what} {f}_{seg}: {l} mm, unnamed"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_glove_recording_calibrates_with_its_unmarked_phalanges_posed_through_the_chain() {
+    // hand_embodiment's glove (Qualisys TSV): three dorsum markers, and per
+    // digit one "middle" and one tip marker; the phalanges between carry
+    // none. The 200-frame excerpt is in testdata; the whole recording is in
+    // the shared data, where present.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let p = shipped("glove-hand-embodiment.toml");
+    let mut files = vec![root.join("testdata/hand_embodiment/recording_frames3001-3200.tsv")];
+    let full = root.join("../shared/data/hand_embodiment/recording.tsv");
+    if full.exists() {
+        files.push(full);
+    } else {
+        eprintln!("skipped the whole recording: {} is absent", full.display());
+    }
+    for file in files {
+        let data = handkin::trial::read(&file).unwrap();
+        let model = calibrate(&data, &p, &chain()).unwrap();
+        let what = file.display().to_string();
+        // Every joint but the wrist (no forearm markers).
+        assert_eq!(model.joints.len(), 15, "{what}");
+        placed_or_named(&model, &what);
+        // Where the markers barely move against a joint's parent, the joint
+        // is the proportions' and one warning says so.
+        assert!(
+            model
+                .warnings
+                .iter()
+                .any(|w| w.contains("determined: \"prior\"")),
+            "{what}: {:?}",
+            model.warnings
+        );
     }
 }

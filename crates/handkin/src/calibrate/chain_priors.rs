@@ -65,9 +65,9 @@ pub(super) struct Determination {
     /// Whether the fine fit holds it by its prior (prior-determined, or put
     /// where no hand has a joint by the coarse fit).
     pub(super) held: bool,
-    /// How far the markers beyond it move against its parent: the RMS
-    /// distance of their samples, in the parent's coordinates, from their
-    /// mean place, mm (the largest over those markers).
+    /// How far the markers beyond it move against its parent: the 95th
+    /// percentile of their samples' distances, in the parent's coordinates,
+    /// from their mean place, mm (the largest over those markers).
     pub(super) motion_mm: f64,
     /// The least motion that can show a joint, mm ([`min_motion_mm`]).
     pub(super) min_motion_mm: f64,
@@ -379,9 +379,10 @@ pub(super) fn determine(
         .collect()
 }
 
-/// The largest RMS motion of the markers of `subtree` in the coordinates of
+/// The largest motion of the markers of `subtree` in the coordinates of
 /// segment `i`'s parent, mm: each marker's samples carried by the parent's
-/// fitted pose in their frame, their RMS distance from their mean.
+/// fitted pose in their frame, the 95th percentile of their distances from
+/// their mean.
 fn subtree_motion(
     model: &ChainModel,
     poses: &[ChainPose],
@@ -410,9 +411,10 @@ fn subtree_motion(
                 continue;
             }
             let mean = local.iter().sum::<Vector3<f64>>() / local.len() as f64;
-            let ms =
-                local.iter().map(|v| (v - mean).norm_squared()).sum::<f64>() / local.len() as f64;
-            worst = worst.max(ms.sqrt());
+            let mut d: Vec<f64> = local.iter().map(|v| (v - mean).norm()).collect();
+            d.sort_by(f64::total_cmp);
+            let k = ((d.len() - 1) as f64 * 0.95).round() as usize;
+            worst = worst.max(d[k]);
         }
     }
     worst
