@@ -742,3 +742,24 @@ fn a_left_hand_under_the_default_protocol_is_calibrated_as_left_and_an_explicit_
     assert!(String::from_utf8_lossy(&o.stderr).contains("the markers are a left hand's"));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn a_reader_that_closes_the_pipe_ends_the_output_quietly() {
+    // `handkin protocol --print-default | head -0`: the reader closes the
+    // pipe before handkin writes; handkin stops as a Unix tool does
+    // (SIGPIPE's status, 141), with no panic on stderr.
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_handkin"))
+        .args(["protocol", "--print-default"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Closing the read end now, before the process has started, is what
+    // makes its first write fail.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.code(), Some(141), "{stderr}");
+}
