@@ -1050,27 +1050,21 @@ pub(super) fn calibrate_chain(
         .iter()
         .filter_map(|&i| Some((nodes[i].joint?, determined[i].as_ref()?)))
         .collect();
-    for i in 1..nodes.len() {
-        if let (Some(why), Some(j)) = (&implausible[i], nodes[i].joint) {
-            warnings.push(format!(
-                "{source}: chain fit: {j} is held by the hand's proportions: its fit put it where no hand has \
-                 a joint ({why})"
-            ));
-        }
+    // Every joint the fit put where no hand has one, in one warning.
+    let strayed: Vec<String> = (1..nodes.len())
+        .filter_map(|i| Some(format!("{}: {}", nodes[i].joint?, implausible[i].as_ref()?)))
+        .collect();
+    if !strayed.is_empty() {
+        warnings.push(format!(
+            "{source}: chain fit: the fit put {} where no hand has a joint, so the hand's proportions hold \
+             {}: {}",
+            if strayed.len() == 1 { "a joint" } else { "joints" },
+            if strayed.len() == 1 { "it" } else { "them" },
+            strayed.join("; ")
+        ));
     }
     if let Some(w) = prior_warning(&source, &prior_held) {
         warnings.push(w);
-    }
-    let started: Vec<String> = (1..nodes.len())
-        .filter_map(|i| Some(nodes[i].joint?.id()).filter(|_| anatomical[i].is_some()))
-        .collect();
-    if !started.is_empty() {
-        warnings.push(format!(
-            "{source}: chain fit: {} started from a hand of standard proportions, not from {} own motion \
-             (see each joint's quality: start)",
-            started.join(", "),
-            if started.len() == 1 { "its" } else { "their" }
-        ));
     }
     if opts.bootstrap > 0 {
         warnings.push(format!(
