@@ -242,13 +242,6 @@ fn both_art_hands_calibrate_with_their_thumbs_and_every_joint_is_placed_or_named
         // Every joint but the wrist (no forearm) is calibrated, each saying
         // what placed it; the wrist is named as left out.
         assert_eq!(model.joints.len(), 15, "{file}");
-        for (id, j) in &model.joints {
-            let d = j.determined.as_deref();
-            assert!(
-                matches!(d, Some("data") | Some("prior")),
-                "{file} {id}: {d:?}"
-            );
-        }
         assert!(
             model.warnings.iter().any(|w| w.contains("wrist")),
             "{file}: {:?}",
@@ -266,24 +259,8 @@ fn both_art_hands_calibrate_with_their_thumbs_and_every_joint_is_placed_or_named
             }
         }
         // A digit's MCP flexion axis within 30 degrees of its PIP axis, or
-        // the model says it is not.
-        for f in ["index", "middle", "ring", "little"] {
-            let (u, v) = (
-                Vector3::from(model.joints[&format!("{f}_mcp")].axes.flexion),
-                Vector3::from(model.joints[&format!("{f}_pip")].axes.flexion),
-            );
-            let deg = angle_deg(&u.into(), &v.into());
-            let deg = deg.min(180.0 - deg);
-            let warned = model
-                .warnings
-                .iter()
-                .any(|w| w.starts_with(&format!("{f}_mcp flexion axis")));
-            assert!(
-                deg <= 30.0 || warned,
-                "{file} {f}: MCP {deg} deg from PIP, unwarned"
-            );
-            assert!(deg > 30.0 || !warned, "{file} {f}: warned at {deg} deg");
-        }
+        // the model says it is not; every joint says what placed it.
+        placed_or_named(&model, file);
         if side == Side::Left {
             // ART's PIP and DIP points sit at its joints: the left hand's
             // centres lie within 6 mm of them (the right index's do not
