@@ -984,7 +984,9 @@ pub(super) fn calibrate_chain(
     let mut implausible: Vec<Option<String>> = vec![None; nodes.len()];
     let mut held: Vec<usize> = Vec::new();
     for i in 1..nodes.len() {
-        if let Err(why) = super::chain_start::plausible_fitted(&fit.model, &tree, i, hand_mm) {
+        if let Err(why) =
+            super::chain_start::plausible_fitted(&fit.model, &fit.poses[0], &tree, i, hand_mm)
+        {
             implausible[i] = Some(why);
         }
         if implausible[i].is_some() || determined[i].as_ref().is_none_or(|d| d.by_prior()) {
@@ -1029,7 +1031,7 @@ pub(super) fn calibrate_chain(
     let strays: Vec<usize> = (1..nodes.len())
         .filter(|i| !held.contains(i))
         .filter(|&i| {
-            super::chain_start::plausible_fitted(&fit.model, &tree, i, hand_mm)
+            super::chain_start::plausible_fitted(&fit.model, &fit.poses[0], &tree, i, hand_mm)
                 .map_err(|why| implausible[i] = Some(why))
                 .is_err()
         })

@@ -211,11 +211,12 @@ pub(super) fn plausible(
     Ok(())
 }
 
-/// [`plausible`] for a fitted chain's joint `i` (its child's markers at
-/// their place in the child's coordinates, which at zero angles are the
-/// parent's moved to the centre).
+/// [`plausible`] for a fitted chain's joint `i`, at the reference frame
+/// (`pose0`): its child's markers carried into the parent's coordinates
+/// there; and the reach check of every model.
 pub(super) fn plausible_fitted(
     model: &ChainModel,
+    pose0: &ChainPose,
     tree: &Tree,
     i: usize,
     hand_mm: f64,
@@ -223,17 +224,48 @@ pub(super) fn plausible_fitted(
     let (Some(parent), Some(cj)) = (tree.parents[i], model.segments[i].joint.as_ref()) else {
         return Ok(());
     };
+    let lab = chain_segment_poses(model, pose0);
     let local: Vec<Vec<Option<Point3<f64>>>> = model.segments[i]
         .markers
         .iter()
-        .map(|m| vec![Some(Point3::from(cj.center.coords + m.coords))])
+        .map(|m| vec![Some(lab[parent].inverse_transform_point(&(lab[i] * m)))])
         .collect();
     let a = Anatomy {
         hand_mm,
         normal: Vector3::z(),
         root_centroid: Point3::origin(),
     };
-    plausible(cj, tree.segs[i], tree.segs[parent], &local, &a)
+    plausible(cj, tree.segs[i], tree.segs[parent], &local, &a)?;
+    // The reach check every model gets (`plausibility::centre_reach_warnings`):
+    // no farther from either segment's markers than
+    // `CENTRE_REACH_RATIO` times the distance between their centroids.
+    let mean = |ps: &[Vector3<f64>]| ps.iter().sum::<Vector3<f64>>() / ps.len() as f64;
+    let parent_markers: Vec<Vector3<f64>> = model.segments[parent]
+        .markers
+        .iter()
+        .map(|m| m.coords)
+        .collect();
+    let child_markers: Vec<Vector3<f64>> = local
+        .iter()
+        .filter_map(|t| t.first().copied().flatten().map(|p| p.coords))
+        .collect();
+    if parent_markers.is_empty() || child_markers.is_empty() {
+        return Ok(());
+    }
+    let (pm, cm) = (mean(&parent_markers), mean(&child_markers));
+    let between = (pm - cm).norm();
+    let ratio = super::plausibility::CENTRE_REACH_RATIO;
+    let c = cj.center.coords;
+    for (what, m) in [(tree.segs[parent], pm), (tree.segs[i], cm)] {
+        let d = (c - m).norm();
+        if between > 0.0 && d > ratio * between {
+            return Err(format!(
+                "its centre lies {d:.0} mm from the {what}'s markers, above {ratio} times the {between:.0} mm \
+                 between the two segments' markers"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The anatomical guess of one joint, in its parent's coordinates, and

@@ -63,10 +63,12 @@
 //! The phalanges' lengths (joint centre to joint centre) over their ratios
 //! of hand length ([`super::anthropometry`]) give the hand's length, the
 //! median of what each implies. A hand outside
-//! [`super::anthropometry::PLAUSIBLE_HAND_LENGTH_MM`] is named as a units or
-//! scale problem with its factor from an adult hand (a file in cm read as mm
-//! is 10 times too large); a segment outside [`SEGMENT_RATIO_RANGE`] times
-//! what the hand's own length gives it is named ([`scale_warnings`]).
+//! [`super::anthropometry::PLAUSIBLE_HAND_LENGTH_MM`] by a factor from an
+//! adult hand outside [`UNITS_FACTOR`] is named as a units or scale problem
+//! with that factor (a file in cm read as mm is 10 times too large); by a
+//! smaller factor, as a hand whose joints are likely misplaced; a segment
+//! outside [`SEGMENT_RATIO_RANGE`] times what the hand's own length gives it
+//! is named ([`scale_warnings`]).
 //!
 //! # Radii of a hand's size
 //! A single-joint fit (`handkin center`, `handkin axis`) knows no segments;
@@ -473,6 +475,11 @@ pub const AXIS_SPLAY_MAX_DEG: f64 = 30.0;
 /// segment that [`scale_warnings`] lets pass.
 pub const SEGMENT_RATIO_RANGE: (f64, f64) = (0.5, 1.8);
 
+/// The factors of an adult hand's size between which an implausible hand
+/// is put down to misplaced joints rather than units: wrong units give 2.54
+/// (inches read as cm), 10 or more.
+pub const UNITS_FACTOR: (f64, f64) = (0.55, 1.8);
+
 /// Warnings for a digit's consecutive flexion axes more than
 /// [`AXIS_SPLAY_MAX_DEG`] apart (see the module docs), for every method.
 pub fn axis_alignment_warnings(model: &ModelJson) -> Vec<String> {
@@ -540,8 +547,19 @@ pub fn scale_warnings(model: &ModelJson) -> Vec<String> {
     };
     let mut out = Vec::new();
     let (lo, hi) = PLAUSIBLE_HAND_LENGTH_MM;
+    let factor = hand / REFERENCE_HAND_LENGTH_MM;
+    if !(lo..=hi).contains(&hand) && (UNITS_FACTOR.0..=UNITS_FACTOR.1).contains(&factor) {
+        // Too large or small for a hand, but by no factor that units give:
+        // joints misplaced, more likely than a scale.
+        out.push(format!(
+            "hand size: the hand measures {hand:.0} mm from wrist crease to fingertip by its phalanges, outside \
+             the {lo:.0}-{hi:.0} mm of a plausible hand, though by no factor that wrong units give ({factor:.2} \
+             times an adult's): some of its joints are likely misplaced (see the other warnings), or the \
+             file's scale is off"
+        ));
+        return out;
+    }
     if !(lo..=hi).contains(&hand) {
-        let factor = hand / REFERENCE_HAND_LENGTH_MM;
         out.push(format!(
             "units or scale: the hand measures {hand:.0} mm from wrist crease to fingertip by its phalanges, \
              {factor:.2} times an adult hand ({REFERENCE_HAND_LENGTH_MM:.0} mm; a plausible hand is {lo:.0}-{hi:.0} \
