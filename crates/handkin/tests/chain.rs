@@ -293,7 +293,7 @@ fn both_art_hands_calibrate_with_their_thumbs_and_every_joint_is_placed_or_named
 #[test]
 fn a_hand_in_the_wrong_units_is_named_as_a_units_or_scale_problem() {
     let sim = trial(0.5, 3);
-    for (factor, warned) in [(1.0, false), (2.4, true), (10.0, true)] {
+    for (factor, warned) in [(1.0, false), (1.5, false), (2.4, true), (10.0, true)] {
         let mut data = sim.markers.clone();
         for track in &mut data.points {
             for p in track.iter_mut().flatten() {
@@ -311,6 +311,9 @@ fn a_hand_in_the_wrong_units_is_named_as_a_units_or_scale_problem() {
                 .warnings
                 .iter()
                 .any(|w| w.starts_with("units or scale"));
+            // Half as large again is no units factor: a hand too large, named so.
+            let sized = model.warnings.iter().any(|w| w.starts_with("hand size"));
+            assert_eq!(sized, factor == 1.5, "x{factor}: {:?}", model.warnings);
             assert_eq!(
                 named, warned,
                 "x{factor} {:?}: {:?}",
