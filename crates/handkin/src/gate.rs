@@ -270,7 +270,11 @@ fn circle_normal_matrix(markers: &[Vec<Point3<f64>>]) -> Matrix4<f64> {
 
 /// The smallest range from `rom_deg` up, in steps of [`ROM_STEP_DEG`] to
 /// [`MAX_ROM_DEG`], at which `expected` is at or under `target`.
-fn range_needed(expected: impl Fn(f64) -> f64, rom_deg: f64, target: f64) -> Option<f64> {
+pub(crate) fn range_needed(
+    expected: impl Fn(f64) -> f64,
+    rom_deg: f64,
+    target: f64,
+) -> Option<f64> {
     let mut r = (rom_deg / ROM_STEP_DEG).floor() * ROM_STEP_DEG + ROM_STEP_DEG;
     while r <= MAX_ROM_DEG + 1e-9 {
         if expected(r) <= target {

@@ -301,14 +301,6 @@ fn hierarchical_start(
     Ok((ChainModel { segments }, pose0, hm.warnings))
 }
 
-/// A fit failure of the functional start, named by joint.
-fn start_error(source: &str, joint: JointId, e: handkin_fit::FitError) -> Error {
-    Error::fit(
-        format!("{source}: {joint} (the chain's functional start)"),
-        e,
-    )
-}
-
 /// The chain from the markers alone, for marker sets the hierarchical
 /// calibration cannot serve. Segment by segment from the root, each joint is
 /// fitted to its child's markers expressed in its parent's coordinates (the
@@ -332,13 +324,8 @@ fn functional_start(
         track_segment,
     };
     let n_frames = observed.first().map_or(0, Vec::len);
-    let mut first = Vec::with_capacity(nodes.len());
-    let mut m = 0;
-    for n in nodes.iter() {
-        first.push(m);
-        m += n.labels.len();
-    }
-    let counts: Vec<usize> = nodes.iter().map(|n| n.labels.len()).collect();
+    let tree = tree(nodes);
+    let (first, counts) = (&tree.first, &tree.counts);
     let markers_of = |i: usize| &observed[first[i]..first[i] + counts[i]];
     let mut first_is_flexion = vec![true; nodes.len()];
     let mut starts: Vec<Option<String>> = vec![None; nodes.len()];
@@ -353,7 +340,6 @@ fn functional_start(
         )));
     };
     let anatomy = &super::chain_start::Anatomy::new(&root.reference, hand_mm);
-    let tree = tree(nodes);
     let mut model = ChainModel {
         segments: vec![ChainSegment {
             parent: None,
@@ -392,9 +378,10 @@ fn functional_start(
             })
             .collect();
         let k = kind(joint, protocol, opts);
-        let from_motion = || -> Result<(ChainJoint, bool), Error> {
-            let t = Trajectories::unlabelled(local.clone())
-                .map_err(|e| start_error(source, joint, e))?;
+        // Why its own motion does not place the joint, if it does not.
+        let why = |e: handkin_fit::FitError| e.message().to_string();
+        let from_motion = || -> Result<(ChainJoint, bool), String> {
+            let t = Trajectories::unlabelled(local.clone()).map_err(why)?;
             let mut fif = first_is_flexion[i];
             let cj = match k {
                 JointKind::Hinge | JointKind::ParallelHinge => {
@@ -414,7 +401,7 @@ fn functional_start(
                         ),
                         None => fit_axis(&t, &AxisOptions::with_method(AxisMethod::Geometric)),
                     }
-                    .map_err(|e| start_error(source, joint, e))?;
+                    .map_err(why)?;
                     let u = axis.direction;
                     let foot = axis.point.coords - u.into_inner() * axis.point.coords.dot(&u);
                     if k == JointKind::ParallelHinge {
@@ -425,7 +412,7 @@ fn functional_start(
                 }
                 JointKind::TwoAxis { .. } | JointKind::Ball => {
                     let c = fit_center(&t, &CenterOptions::with_method(CenterMethod::Geometric))
-                        .map_err(|e| start_error(source, joint, e))?
+                        .map_err(why)?
                         .center;
                     let (flexion, abduction) = motion_axes(&local, &c);
                     match k {
@@ -468,20 +455,13 @@ fn functional_start(
         };
         let distal = super::chain_start::distal_markers(&model, observed, &poses, &tree, i, parent);
         let attempt = from_motion().and_then(|(cj, fif)| {
-            super::chain_start::plausible(&cj, nodes[i].seg, nodes[parent].seg, &local, anatomy)
-                .map_err(|why| {
-                    request(format!(
-                        "{source}: {joint} (the chain's functional start): {why}"
-                    ))
-                })
-                .map(|()| (cj, fif))
+            let (seg, parent_seg) = (nodes[i].seg, nodes[parent].seg);
+            super::chain_start::plausible(&cj, seg, parent_seg, &local, hand_mm).map(|()| (cj, fif))
         });
         let (cj, fif) = match attempt {
             Ok(found) => found,
-            Err(e) => {
-                let head = format!("{source}: {joint} (the chain's functional start): ");
-                let text = e.to_string();
-                starts[i] = Some(text.strip_prefix(&head).unwrap_or(&text).to_string());
+            Err(why) => {
+                starts[i] = Some(why);
                 super::chain_start::anatomical_joint(
                     &model,
                     &tree,
@@ -959,10 +939,9 @@ pub(super) fn calibrate_chain(
     // joints started from the hand's proportions during the first coarse
     // fit, before the data had spoken, pulled ART's left hand 60 mm askew:
     // its thumb's points are not where a hand's proportions put them.)
-    let start_fif: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
+    let first_is_flexion: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
     let mut fit =
         fit_chain_with_priors(&start, &coarse, &coarse_start, &robust, &[]).map_err(fail)?;
-    let first_is_flexion: Vec<bool> = nodes.iter().map(|n| n.first_is_flexion).collect();
     let coarse_rate = data.rate_hz / stride as f64;
     let determine = |fit: &handkin_fit::ChainFit, hand_mm: f64| {
         super::chain_priors::determine(
@@ -975,10 +954,18 @@ pub(super) fn calibrate_chain(
             hand_mm,
         )
     };
-    let first_look = determine(&fit, span_hand_mm);
-    let hand_mm = super::chain_priors::hand_length_from_model(&tree, &fit.model, &first_look)
+    // Judged first with the hand's size from its span; then each prior's σ
+    // from the size that the joints the data place give.
+    let mut determined = determine(&fit, span_hand_mm);
+    let hand_mm = super::chain_priors::hand_length_from_model(&tree, &fit.model, &determined)
         .unwrap_or(span_hand_mm);
-    let determined = determine(&fit, hand_mm);
+    for (i, d) in determined.iter_mut().enumerate() {
+        if let Some(d) = d {
+            d.set_prior_sd(super::chain_priors::prior_sd_mm(
+                &tree, &fit.model, i, hand_mm,
+            ));
+        }
+    }
     // Held: what the data do not determine, and what the coarse fit put
     // where no hand has a joint.
     let mut implausible: Vec<Option<String>> = vec![None; nodes.len()];
@@ -1001,7 +988,15 @@ pub(super) fn calibrate_chain(
                 held: &[usize],
                 frames: usize| {
         let at = places(model, seen, poses, &tree, &nodes, held, hand_mm);
-        super::chain_priors::priors(&tree, model, &at, &start_fif, hand_mm, noise_mm, frames)
+        super::chain_priors::priors(
+            &tree,
+            model,
+            &at,
+            &first_is_flexion,
+            hand_mm,
+            noise_mm,
+            frames,
+        )
     };
     // With joints held, the coarse fit again from the start, holding them
     // from the outset, so that no joint the free fit sent astray pulls the rest.
@@ -1088,7 +1083,6 @@ pub(super) fn calibrate_chain(
             fit.outliers
         ));
     }
-    let mut determined = determined;
     for &i in &held {
         if let Some(d) = determined[i].as_mut() {
             d.held = true;

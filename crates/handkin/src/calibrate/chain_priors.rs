@@ -34,7 +34,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::anthropometry::{PRIOR_SD_FRACTION, length_ratio};
 use super::chain_start::Tree;
-use crate::gate::{AxisLayout, CenterLayout, MAX_ROM_DEG, ROM_STEP_DEG};
+use crate::gate::{AxisLayout, CenterLayout};
 
 /// The prior's standard deviation on a root joint's distances to the
 /// root's markers, mm: about where a hand's joint lies under its markers.
@@ -58,7 +58,7 @@ pub(super) struct Determination {
     /// The abduction range, degrees (2-DoF joints).
     pub(super) abduction_rom_deg: Option<f64>,
     /// The flexion range that would bring the predicted error under the
-    /// prior's σ, degrees, if one up to [`MAX_ROM_DEG`] does.
+    /// prior's σ, degrees, if one up to [`crate::gate::MAX_ROM_DEG`] does.
     pub(super) rom_needed_deg: Option<f64>,
     /// The gate's layout, for the model's `rom_check`.
     pub(super) layout: Layout,
@@ -87,6 +87,17 @@ pub const MIN_MOTION_MM: f64 = 3.0;
 pub const MIN_MOTION_NOISE: f64 = 5.0;
 
 impl Determination {
+    /// Sets the prior's σ (mm), and with it the flexion range that would
+    /// bring the predicted error under it.
+    pub(super) fn set_prior_sd(&mut self, sd: f64) {
+        self.prior_sd_mm = sd;
+        self.rom_needed_deg = if self.expected_mm > sd {
+            crate::gate::range_needed(|r| self.layout.expected_mm(r), self.rom_deg, sd)
+        } else {
+            None
+        };
+    }
+
     /// Whether its markers move too little against its parent to show it.
     pub(super) fn too_still(&self) -> bool {
         self.motion_mm < self.min_motion_mm
@@ -118,16 +129,19 @@ impl Layout {
     }
 }
 
+/// The length of segment `i`'s parent that a hand of length `hand_mm`
+/// gives, mm, where the parent is a digit's segment with a joint of its own
+/// (so that its origin is that joint's centre); `None` for a joint on the root.
+fn parent_length_mm(tree: &Tree, model: &ChainModel, i: usize, hand_mm: f64) -> Option<f64> {
+    let parent = tree.parents[i]?;
+    model.segments[parent].joint.as_ref()?;
+    length_ratio(tree.segs[parent]).map(|r| r * hand_mm)
+}
+
 /// The prior's σ for segment `i`'s joint at hand length `hand_mm`, mm.
 pub(super) fn prior_sd_mm(tree: &Tree, model: &ChainModel, i: usize, hand_mm: f64) -> f64 {
-    let parent = tree.parents[i].unwrap_or(0);
-    match (
-        length_ratio(tree.segs[parent]),
-        &model.segments[parent].joint,
-    ) {
-        (Some(r), Some(_)) => (PRIOR_SD_FRACTION * r * hand_mm).max(1.0),
-        _ => ROOT_PRIOR_SD_MM,
-    }
+    parent_length_mm(tree, model, i, hand_mm)
+        .map_or(ROOT_PRIOR_SD_MM, |l| (PRIOR_SD_FRACTION * l).max(1.0))
 }
 
 /// Where the hand's proportions put a held joint, in its parent's
@@ -183,14 +197,11 @@ pub(super) fn priors(
                 weight,
             });
         }
-        match (
-            length_ratio(tree.segs[parent]),
-            &model.segments[parent].joint,
-        ) {
-            (Some(r), Some(_)) => {
+        match parent_length_mm(tree, model, i, hand_mm) {
+            Some(length) => {
                 out.push(ChainPrior::Length {
                     segment: i,
-                    length: r * hand_mm,
+                    length,
                     weight,
                 });
                 for &(marker, length) in &place.radii {
@@ -349,32 +360,19 @@ pub(super) fn determine(
                 }
             };
             let expected = layout.expected_mm(rom);
-            let sd = prior_sd_mm(tree, model, i, hand_mm);
-            let needed = if expected > sd {
-                let mut r = (rom / ROM_STEP_DEG).floor() * ROM_STEP_DEG + ROM_STEP_DEG;
-                let mut found = None;
-                while r <= MAX_ROM_DEG + 1e-9 {
-                    if layout.expected_mm(r) <= sd {
-                        found = Some(r);
-                        break;
-                    }
-                    r += ROM_STEP_DEG;
-                }
-                found
-            } else {
-                None
-            };
-            Some(Determination {
+            let mut d = Determination {
                 expected_mm: expected,
-                prior_sd_mm: sd,
+                prior_sd_mm: f64::NAN,
                 rom_deg: rom,
                 abduction_rom_deg: abd,
-                rom_needed_deg: needed,
+                rom_needed_deg: None,
                 layout,
                 held: false,
                 motion_mm: subtree_motion(model, poses, observed, tree, &subtree, i),
                 min_motion_mm: min_motion_mm(noise),
-            })
+            };
+            d.set_prior_sd(prior_sd_mm(tree, model, i, hand_mm));
+            Some(d)
         })
         .collect()
 }
@@ -516,15 +514,7 @@ pub(super) fn hand_length_from_model(
         let Some(j) = model.segments[i].joint.as_ref() else {
             continue;
         };
-        let c = j.center.coords;
-        let l = match j.kind {
-            JointKind::Hinge | JointKind::ParallelHinge => {
-                let u = j.first_axis().into_inner();
-                (c - u * u.dot(&c)).norm()
-            }
-            _ => c.norm(),
-        };
-        lengths.push((tree.segs[parent], l));
+        lengths.push((tree.segs[parent], super::chain_start::parent_length(j)));
     }
     super::anthropometry::hand_length_from(&lengths)
 }

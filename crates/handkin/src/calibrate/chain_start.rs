@@ -160,6 +160,20 @@ pub(super) fn distal_markers(
     out
 }
 
+/// How far a joint's centre lies from its parent segment's origin (the
+/// parent joint's centre), mm: the parent's length. For a hinge, across
+/// its axis, since along it the centre slides freely.
+pub(super) fn parent_length(cj: &ChainJoint) -> f64 {
+    let c = cj.center.coords;
+    match cj.kind {
+        JointKind::Hinge | JointKind::ParallelHinge => {
+            let u = cj.first_axis().into_inner();
+            (c - u * u.dot(&c)).norm()
+        }
+        _ => c.norm(),
+    }
+}
+
 /// Whether a functional start's joint is one a hand can have: its centre
 /// at a plausible distance from the parent's proximal joint (for a parent
 /// that is a digit's segment) and from the child's markers. `Err` says why not.
@@ -168,7 +182,7 @@ pub(super) fn plausible(
     seg: SegmentId,
     parent_seg: SegmentId,
     local: &[Vec<Option<Point3<f64>>>],
-    a: &Anatomy,
+    hand_mm: f64,
 ) -> Result<(), String> {
     let c = cj.center.coords;
     let axes_ok = [cj.first_axis(), cj.second_axis()]
@@ -178,14 +192,8 @@ pub(super) fn plausible(
         return Err("the fit is not finite".into());
     }
     if let Some(r) = length_ratio(parent_seg) {
-        let l = r * a.hand_mm;
-        let across = match cj.kind {
-            JointKind::Hinge | JointKind::ParallelHinge => {
-                let u = cj.first_axis().into_inner();
-                (c - u * u.dot(&c)).norm()
-            }
-            _ => c.norm(),
-        };
+        let l = r * hand_mm;
+        let across = parent_length(cj);
         if !(0.4 * l..=2.0 * l).contains(&across) {
             return Err(format!(
                 "its centre lies {across:.0} mm from the {parent_seg}'s proximal joint, outside 0.4-2 times \
@@ -199,7 +207,7 @@ pub(super) fn plausible(
         .collect();
     if !firsts.is_empty() {
         let mean = firsts.iter().sum::<Vector3<f64>>() / firsts.len() as f64;
-        let reach = 1.5 * nominal_length(seg, a.hand_mm) + 20.0;
+        let reach = 1.5 * nominal_length(seg, hand_mm) + 20.0;
         let d = (mean - c).norm();
         if d > reach {
             return Err(format!(
@@ -230,16 +238,10 @@ pub(super) fn plausible_fitted(
         .iter()
         .map(|m| vec![Some(lab[parent].inverse_transform_point(&(lab[i] * m)))])
         .collect();
-    let a = Anatomy {
-        hand_mm,
-        normal: Vector3::z(),
-        root_centroid: Point3::origin(),
-    };
-    plausible(cj, tree.segs[i], tree.segs[parent], &local, &a)?;
-    // The reach check every model gets (`plausibility::centre_reach_warnings`):
-    // no farther from either segment's markers than
-    // `CENTRE_REACH_RATIO` times the distance between their centroids.
-    let mean = |ps: &[Vector3<f64>]| ps.iter().sum::<Vector3<f64>>() / ps.len() as f64;
+    plausible(cj, tree.segs[i], tree.segs[parent], &local, hand_mm)?;
+    // The reach check every model gets (`plausibility::centre_reach_warnings`).
+    let mean =
+        |ps: &[Vector3<f64>]| Point3::from(ps.iter().sum::<Vector3<f64>>() / ps.len() as f64);
     let parent_markers: Vec<Vector3<f64>> = model.segments[parent]
         .markers
         .iter()
@@ -252,20 +254,21 @@ pub(super) fn plausible_fitted(
     if parent_markers.is_empty() || child_markers.is_empty() {
         return Ok(());
     }
-    let (pm, cm) = (mean(&parent_markers), mean(&child_markers));
-    let between = (pm - cm).norm();
-    let ratio = super::plausibility::CENTRE_REACH_RATIO;
-    let c = cj.center.coords;
-    for (what, m) in [(tree.segs[parent], pm), (tree.segs[i], cm)] {
-        let d = (c - m).norm();
-        if between > 0.0 && d > ratio * between {
-            return Err(format!(
-                "its centre lies {d:.0} mm from the {what}'s markers, above {ratio} times the {between:.0} mm \
-                 between the two segments' markers"
-            ));
+    let sides = [
+        (tree.segs[parent], mean(&parent_markers)),
+        (tree.segs[i], mean(&child_markers)),
+    ];
+    match super::plausibility::out_of_reach(&cj.center, sides) {
+        Some((between, far)) => {
+            let (what, d) = far[0];
+            Err(format!(
+                "its centre lies {d:.0} mm from the {what}'s markers, above {} times the {between:.0} mm \
+                 between the two segments' markers",
+                super::plausibility::CENTRE_REACH_RATIO
+            ))
         }
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// The anatomical guess of one joint, in its parent's coordinates, and

@@ -592,6 +592,26 @@ pub fn is_centre_reach_warning(warning: &str) -> bool {
     warning.contains(REACH_REASON) && warning.contains(" centre: it lies ")
 }
 
+/// The reach rule (see the module docs): the distance between the two
+/// segments' marker centroids, and each segment whose centroid lies farther
+/// than [`CENTRE_REACH_RATIO`] times that from the centre `c`, with its
+/// distance; `None` when none does, or the distance between is not positive.
+pub(crate) fn out_of_reach(
+    c: &Point3<f64>,
+    sides: [(SegmentId, Point3<f64>); 2],
+) -> Option<(f64, Vec<(SegmentId, f64)>)> {
+    let between = (sides[0].1 - sides[1].1).norm();
+    if !(between.is_finite() && between > 0.0) {
+        return None;
+    }
+    let far: Vec<(SegmentId, f64)> = sides
+        .into_iter()
+        .map(|(seg, at)| (seg, (c - at).norm()))
+        .filter(|(_, d)| *d > CENTRE_REACH_RATIO * between)
+        .collect();
+    (!far.is_empty()).then_some((between, far))
+}
+
 /// Warnings for joint centres that lie farther from either segment's markers
 /// than [`CENTRE_REACH_RATIO`] times the distance between the two segments'
 /// marker centroids, at the reference frame (see the module docs). Segments
@@ -609,18 +629,10 @@ pub fn centre_reach_warnings(model: &ModelJson) -> Vec<String> {
             continue;
         };
         let c = Point3::from(joint.center);
-        let between = (parent - child).norm();
-        if !(between.is_finite() && between > 0.0) {
+        let Some((between, far)) = out_of_reach(&c, [(j.parent(), parent), (j.child(), child)])
+        else {
             continue;
-        }
-        let far: Vec<(crate::model::SegmentId, f64)> = [(j.parent(), parent), (j.child(), child)]
-            .into_iter()
-            .map(|(seg, at)| (seg, (c - at).norm()))
-            .filter(|(_, d)| *d > CENTRE_REACH_RATIO * between)
-            .collect();
-        if far.is_empty() {
-            continue;
-        }
+        };
         let distances: Vec<String> = far
             .iter()
             .map(|(seg, d)| format!("{d:.1} mm from the markers of {seg}"))
