@@ -13,9 +13,16 @@ use crate::batch::{Column, Figure};
 use crate::calibrate_cmd::write_atomic;
 
 const CONVENTIONS: &str = "\
-Angles are in degrees, for every frame, from the model's reference pose
-(frame 0 of the calibration trial), where every angle is 0. Any trial
-recorded with the same markers can be measured.
+Angles are in degrees, for every frame, from the zero the model records
+(calibrate --zero): by default 0 where the bones are in line (each bone's
+long axis through its two joint centres; the thumb's TM against the index
+metacarpal), with the wrist, the DIPs and the thumb's IP, which have no
+such line, from the reference pose (frame 0 of the calibration trial); or
+0 at a frame of the calibration trial (frame:N), or at a static trial
+(static:FILE). A model without a zero (an older file, a simulation's truth)
+measures every joint from the reference pose. The summary says which; --json
+gives it per joint (zero.joints). Any trial recorded with the same markers
+can be measured.
 
 Signs, the same on a left and a right hand:
   flexion    positive = flexion, negative = extension (every joint);
@@ -107,7 +114,7 @@ pub fn run(a: &AnglesArgs) -> anyhow::Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::to_string(&to_json(&angles, file, &a.model))?
+            serde_json::to_string(&to_json(&angles, file, &a.model, model.zero.as_ref()))?
         );
         return Ok(());
     }
@@ -235,7 +242,31 @@ fn run_batch(a: &AnglesArgs) -> anyhow::Result<()> {
     crate::batch::finish(&a.files, &outputs, &columns, &results, a.json)
 }
 
-fn to_json(angles: &Angles, file: &Path, model: &Path) -> Value {
+/// The model's zero as `--json` gives it: its rule and each joint's offsets.
+fn zero_json(zero: Option<&handkin::zero::ZeroJson>) -> Value {
+    match zero {
+        Some(z) => serde_json::to_value(z).unwrap_or(Value::Null),
+        None => json!({"rule": "reference pose (the model records no zero)", "joints": {}}),
+    }
+}
+
+/// The model's zero in words, for the summary.
+fn zero_words(model: &ModelJson) -> String {
+    match &model.zero {
+        Some(z) => match z.kept_at_reference() {
+            Some(k) => format!("zero {}; from the reference pose: {k}", z.rule),
+            None => format!("zero {}", z.rule),
+        },
+        None => "from the reference pose (the model records no zero)".into(),
+    }
+}
+
+fn to_json(
+    angles: &Angles,
+    file: &Path,
+    model: &Path,
+    zero: Option<&handkin::zero::ZeroJson>,
+) -> Value {
     let mut joints = Map::new();
     for r in angles.ranges() {
         let entry = joints
@@ -274,6 +305,7 @@ fn to_json(angles: &Angles, file: &Path, model: &Path) -> Value {
         "rate_hz": angles.rate_hz,
         "units": "degrees",
         "joints": joints,
+        "zero": zero_json(zero),
         "angles": series,
         "warnings": angles.warnings,
     })
@@ -286,12 +318,13 @@ fn cell(v: Option<f64>) -> String {
 /// A person's summary: each joint's range of motion, flexion then abduction.
 fn print_summary(angles: &Angles, model: &ModelJson) {
     println!(
-        "joint angles of {} ({} frames at {} Hz), model {} ({} hand); degrees from the reference pose",
+        "joint angles of {} ({} frames at {} Hz), model {} ({} hand); degrees, {}",
         angles.source,
         angles.n_frames,
         angles.rate_hz,
         model.method,
-        side_name(model.side)
+        side_name(model.side),
+        zero_words(model)
     );
     println!(
         "  {:<12} {:<10} {:>8} {:>8} {:>8} {:>8}",

@@ -10,6 +10,7 @@ use handkin::gate::Targets;
 use handkin::model::{ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
 use handkin::report::ReportMeta;
+use handkin::zero::ZeroChoice;
 use handkin_fit::DEFAULT_SEED;
 
 use crate::batch::{Column, Figure};
@@ -95,8 +96,18 @@ pub struct CalibrateArgs {
     /// frames, SCoRE) or `markers` (the method's sphere fit, as the paper).
     #[arg(long, default_value = "poses")]
     pub ball_centers: BallCenters,
+    /// The angles' zero the model records: `functional` (0 where the bones
+    /// are in line; the wrist, DIPs and thumb IP keep the reference frame),
+    /// `frame:N` (frame N of this trial, 0-based) or `static:FILE` (the
+    /// median pose of a static trial). See GUIDE.md, "The angles' zero".
+    #[arg(long, value_name = "RULE", default_value = "functional", value_parser = parse_zero)]
+    pub zero: ZeroChoice,
     #[command(flatten)]
     pub trial: crate::trial_args::TrialArgs,
+}
+
+fn parse_zero(s: &str) -> Result<ZeroChoice, String> {
+    s.parse()
 }
 
 /// Arguments of `handkin protocol`.
@@ -176,6 +187,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         hinge_axes: a.hinge_axes,
         ball_centers: a.ball_centers,
         lowpass_hz: a.trial.lowpass,
+        zero: a.zero.rule(),
     };
     if crate::batch::is_batch(&a.files, a.out_dir.as_deref()) {
         return run_batch(a, &protocol, &opts);
@@ -183,6 +195,7 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
     let file = &a.files[0];
     let mut inputs: Vec<&Path> = vec![file.as_path()];
     inputs.extend(a.protocol.as_deref());
+    inputs.extend(static_file(a));
     let mut files: Vec<(&str, &Path)> = Vec::new();
     files.extend(a.out.as_deref().map(|p| ("--out", p)));
     files.extend(a.report.as_deref().map(|p| ("--report", p)));
@@ -211,6 +224,14 @@ pub fn run(a: &CalibrateArgs) -> anyhow::Result<()> {
         eprintln!("warning: {w}");
     }
     Ok(())
+}
+
+/// The static trial of `--zero static:FILE`, an input no output may overwrite.
+fn static_file(a: &CalibrateArgs) -> Option<&Path> {
+    match &a.zero {
+        ZeroChoice::Static(p) => Some(p.as_path()),
+        ZeroChoice::Rule(_) => None,
+    }
 }
 
 /// One trial calibrated, its model and report written.
@@ -248,7 +269,7 @@ fn calibrate_one(
     } else {
         None
     };
-    let cal = match handkin::commands::calibrate_trial(&data, protocol, opts, side_said_by) {
+    let mut cal = match handkin::commands::calibrate_trial(&data, protocol, opts, side_said_by) {
         Ok(cal) => cal,
         Err(TrialError::Refused(e)) => {
             return Err(
@@ -257,6 +278,15 @@ fn calibrate_one(
         }
         Err(TrialError::Side(e)) => anyhow::bail!("handkin calibrate {}: {e}", file.display()),
     };
+    if let ZeroChoice::Static(path) = &a.zero {
+        handkin::zero::set_static(&mut cal.model, path).with_context(|| {
+            format!(
+                "handkin calibrate {} --zero static:{}",
+                file.display(),
+                path.display()
+            )
+        })?;
+    }
     let text = serde_json::to_string_pretty(&cal.model)?;
     if let Some(out) = out {
         write_atomic(out, format!("{text}\n").as_bytes())?;
@@ -324,6 +354,7 @@ fn run_batch(
     };
     let mut inputs: Vec<&Path> = a.files.iter().map(PathBuf::as_path).collect();
     inputs.extend(a.protocol.as_deref());
+    inputs.extend(static_file(a));
     let all: Vec<PathBuf> = models.iter().chain(&reports).cloned().collect();
     crate::batch::check_and_create(&inputs, dir, &all)?;
     let results = crate::batch::run_pool(&a.files, jobs, |k, file| {
@@ -444,6 +475,13 @@ pub fn print_summary(model: &ModelJson, source: &str) {
             ellipsoid,
             cone
         );
+    }
+    if let Some(z) = &model.zero {
+        let kept = z
+            .kept_at_reference()
+            .map(|k| format!("; from the reference frame: {k}"))
+            .unwrap_or_default();
+        println!("  angles' zero: {}{kept}", z.rule);
     }
     if let Some(b) = &model.bootstrap {
         println!(

@@ -1,4 +1,6 @@
-//! The options every command that reads a trial shares: `--frames A:B` or
+//! The options every command that reads a trial shares: `--units`,
+//! `--scale` (the file's coordinates read in other units, or rescaled),
+//! `--frames A:B` or
 //! `--time S:E` (a part of the trial), `--keep-faults` (no fault check),
 //! `--fill-gaps N` and `--lowpass HZ` (a zero-lag low-pass filter), applied
 //! in that order by [`handkin::prepare`]. See [`handkin::select`],
@@ -6,10 +8,14 @@
 
 use handkin::prepare::{Preparation, Prepared, prepare};
 use handkin::select::FrameRange;
-use handkin_io::MarkerData;
+use handkin_io::{MarkerData, Units};
 
 fn parse_frames(text: &str) -> Result<FrameRange, String> {
     FrameRange::parse_frames(text).map_err(|e| e.to_string())
+}
+
+fn parse_units(text: &str) -> Result<Units, String> {
+    Units::from_name(text).ok_or_else(|| format!("{text:?}: expected mm, cm or m"))
 }
 
 fn parse_time(text: &str) -> Result<FrameRange, String> {
@@ -63,6 +69,15 @@ pub struct TrialArgs {
     /// frames. See GUIDE.md, "Faulty samples".
     #[arg(long)]
     pub keep_faults: bool,
+    /// Read the file's coordinates in these units (mm, cm or m), whatever it
+    /// declares: for a file whose units are wrong or missing, as the
+    /// "units or scale" warning names it. First of all the steps.
+    #[arg(long, value_name = "UNITS", value_parser = parse_units)]
+    pub units: Option<Units>,
+    /// Multiply every coordinate by F (after --units): for a scale no unit
+    /// gives. F from 0.001 to 1000.
+    #[arg(long, value_name = "F")]
+    pub scale: Option<f64>,
 }
 
 impl TrialArgs {
@@ -74,6 +89,8 @@ impl TrialArgs {
             || self.time.is_some()
             || self.fill_gaps.is_some()
             || self.keep_faults
+            || self.units.is_some()
+            || self.scale.is_some()
     }
 
     /// What [`handkin::prepare::prepare`] is to do.
@@ -90,6 +107,8 @@ impl TrialArgs {
             drop_faults: !self.keep_faults,
             fill_gaps: self.fill_gaps,
             lowpass_hz: self.lowpass,
+            units: self.units,
+            scale: self.scale,
         })
     }
 

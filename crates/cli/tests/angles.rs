@@ -180,3 +180,116 @@ fn a_chain_model_is_measured_through_its_chain() {
     assert!(rms < 7.0, "index DIP RMS {rms:.2} deg");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_zero_is_chosen_at_calibrate_and_recorded_in_the_model() {
+    let dir = temp_dir("zero");
+    let d = dir.to_string_lossy().into_owned();
+    // Little noise: one frame's angles are the zero, to that noise.
+    ok(&handkin(&[
+        "simulate", "--out", &d, "--rate", "25", "--noise", "0.2",
+    ]));
+    let trc = dir.join("trial.trc").to_string_lossy().into_owned();
+    let model = dir.join("hand.json").to_string_lossy().into_owned();
+    // The default: bones in line, the joints without bone lines named.
+    let stdout = ok(&handkin(&["calibrate", &trc, "--out", &model]));
+    assert!(stdout.contains("angles' zero: functional"), "{stdout}");
+    assert!(stdout.contains("wrist (the model has no elbow"), "{stdout}");
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(m["zero"]["rule"], "functional");
+    assert_eq!(m["zero"]["joints"]["index_pip"]["from"], "bones in line");
+    assert_eq!(m["zero"]["joints"]["index_dip"]["from"], "reference frame");
+
+    // frame:N reads 0 at frame N (to one frame's noise, 0.2 mm).
+    ok(&handkin(&[
+        "calibrate",
+        &trc,
+        "--zero",
+        "frame:40",
+        "--out",
+        &model,
+    ]));
+    let json = ok(&handkin(&["angles", &trc, "--model", &model, "--json"]));
+    let v: Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["zero"]["rule"], "frame:40");
+    let series = v["angles"].as_object().unwrap();
+    for (name, values) in series {
+        let at = values[40].as_f64().unwrap();
+        assert!(at.abs() < 2.0, "{name} reads {at}° at the zero's frame");
+    }
+
+    // static:FILE: the same trial as a "static" one moves, and says so.
+    let out = handkin(&[
+        "calibrate",
+        &trc,
+        "--zero",
+        &format!("static:{trc}"),
+        "--out",
+        &model,
+    ]);
+    assert!(out.status.success(), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("is not still"), "{stderr}");
+
+    // Refusals that name what is wrong.
+    for (arg, says) in [
+        ("frame:99999", "frame:99999"),
+        ("static:/nonexistent/still.trc", "still.trc"),
+        ("sideways", "expected functional, frame:N or static:FILE"),
+    ] {
+        let out = handkin(&["calibrate", &trc, "--zero", arg, "--out", &model]);
+        assert!(!out.status.success(), "{arg}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(says), "{arg}: {stderr}");
+    }
+}
+
+#[test]
+fn wrong_units_are_named_and_units_and_scale_put_them_right() {
+    let dir = temp_dir("units");
+    let d = dir.to_string_lossy().into_owned();
+    ok(&handkin(&["simulate", "--out", &d, "--rate", "25"]));
+    let trc = dir.join("trial.trc").to_string_lossy().into_owned();
+    let model = dir.join("hand.json").to_string_lossy().into_owned();
+    let before = std::fs::read(&trc).unwrap();
+    // A hand a tenth of its size, as a file in cm read as mm would be.
+    let out = handkin(&["calibrate", &trc, "--scale", "0.1", "--out", &model]);
+    assert!(out.status.success(), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("units or scale"), "{stderr}");
+    assert!(stderr.contains("--units mm|cm|m"), "{stderr}");
+    // Read in cm (×10) after the same ×0.1: the hand is its size again, and
+    // the model says what was done to the file.
+    let out = handkin(&[
+        "calibrate",
+        &trc,
+        "--scale",
+        "0.1",
+        "--units",
+        "cm",
+        "--out",
+        &model,
+    ]);
+    assert!(out.status.success(), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("units or scale"), "{stderr}");
+    assert!(stderr.contains("read in cm (--units)"), "{stderr}");
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let pip = m["joints"]["index_pip"]["center"][0].as_f64().unwrap();
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    let want = truth["joints"]["index_pip"]["center"][0].as_f64().unwrap();
+    assert!((pip - want).abs() < 3.0, "{pip} vs {want}");
+    // The input file is never modified, and a senseless factor is refused.
+    assert_eq!(std::fs::read(&trc).unwrap(), before);
+    for bad in ["0", "-2", "1e9", "NaN"] {
+        let arg = format!("--scale={bad}");
+        let out = handkin(&["calibrate", &trc, &arg, "--out", &model]);
+        assert!(!out.status.success(), "--scale {bad}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("--scale"), "{bad}: {stderr}");
+    }
+    let out = handkin(&["calibrate", &trc, "--units", "furlong"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("expected mm, cm or m"));
+}

@@ -6,10 +6,12 @@
 //! and abduction for the 2-DoF joints (wrist, thumb TM, finger MCPs). Angles
 //! are in degrees in the public results, in (−180°, 180°].
 //!
-//! # The zero: the reference pose
-//! Every angle is measured from the model's reference pose: the frame
-//! `reference_frame` (frame 0) of the calibration trial, where every angle is
-//! 0°. The model stores each segment's technical frame in the lab at that
+//! # The zero: the reference pose, then the model's zero
+//! Every angle is first measured from the model's reference pose: the frame
+//! `reference_frame` (frame 0) of the calibration trial. The model's `zero`
+//! ([`crate::zero`]: by default where the bones are in line) is then
+//! subtracted, as one constant offset per angle; a model without one reads
+//! 0 at the reference pose. The model stores each segment's technical frame in the lab at that
 //! pose (`segments.<id>.lab_from_segment`), so the child's reference
 //! orientation in its parent is `R_ref = P_ref⁻¹ · C_ref`, and that one zero
 //! serves the calibration trial and every other trial. In the virtual hand
@@ -463,6 +465,7 @@ pub struct Measurer {
     templates: Templates,
     joints: Vec<Prepared>,
     chain: Option<ChainMeasurer>,
+    zero: Option<crate::zero::ZeroJson>,
 }
 
 impl Measurer {
@@ -487,6 +490,7 @@ impl Measurer {
                 templates,
                 joints: Vec::new(),
                 chain: Some(chain),
+                zero: model.zero.clone(),
             });
         }
         let request = |m: String| Error::new(ErrorKind::Request, m);
@@ -561,6 +565,7 @@ impl Measurer {
             templates,
             joints,
             chain: None,
+            zero: model.zero.clone(),
         })
     }
 
@@ -725,6 +730,15 @@ impl Measurer {
 
     /// Measures every joint through `data` (labelled as the trial given to [`Measurer::new`]).
     pub fn measure(&self, data: &MarkerData) -> Angles {
+        let mut angles = self.measure_from_reference(data);
+        if let Some(zero) = &self.zero {
+            crate::zero::apply(zero, &mut angles);
+        }
+        angles
+    }
+
+    /// Every joint's angles from the model's reference pose, before its zero.
+    fn measure_from_reference(&self, data: &MarkerData) -> Angles {
         if let Some(chain) = &self.chain {
             return chain.measure(data);
         }

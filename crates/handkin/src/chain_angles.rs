@@ -679,6 +679,7 @@ mod tests {
     use crate::model::Side;
     use crate::protocol::Protocol;
     use crate::virtual_hand::{HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+    use crate::zero::ZeroRule;
     use handkin_fit::chain_segment_poses;
 
     /// 300 frames of the coupled motion at 20 Hz, the paper's noise and artefact.
@@ -700,6 +701,9 @@ mod tests {
     fn chain_calibration(sim: &SimTrial) -> ModelJson {
         let opts = CalibrationOptions {
             method: CalMethod::Chain,
+            // From frame 0, the simulator's zero (its rest pose), so that the
+            // angles compare with its truth; tests/zero.rs checks the functional zero.
+            zero: ZeroRule::Frame(0),
             ..CalibrationOptions::default()
         };
         calibrate(&sim.markers, &Protocol::paper42(Side::Right), &opts).unwrap()

@@ -42,6 +42,7 @@ pub mod sim;
 pub mod trial;
 pub mod uncertainty;
 pub mod virtual_hand;
+pub mod zero;
 
 pub use error::{Error, ErrorKind};
 

@@ -357,6 +357,11 @@ pub struct ModelJson {
     /// measures by inverse kinematics.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub chain: Option<ChainJson>,
+    /// The angles' zero ([`crate::zero`]): per joint, the angles measured
+    /// from the reference pose that read 0. A model without one (a
+    /// simulation's truth, an older file) measures from the reference pose.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub zero: Option<crate::zero::ZeroJson>,
 }
 
 /// The whole-chain model: each segment's joint in its parent's coordinates.

@@ -1,6 +1,8 @@
 //! What is done to a trial as it is read, before anything is fitted or
 //! measured, in this order:
 //!
+//! 0. **rescale**, when the user says the file's units or scale are wrong
+//!    (`--units`, `--scale`; [`rescale`]), off by default;
 //! 1. **trim** to a part of the trial ([`crate::select`]);
 //! 2. **drop faulty samples**: ghost samples and swapped labels
 //!    ([`crate::faults`]), on by default;
@@ -21,6 +23,66 @@ use crate::model::ModelJson;
 use crate::protocol::Protocol;
 use crate::select::{FrameRange, trim};
 
+/// The largest `--scale` factor, and the smallest is its inverse: more
+/// than any units mistake (1000, metres read as millimetres).
+pub const MAX_SCALE: f64 = 1000.0;
+
+/// Rescales `data` in place: its coordinates read in `units` instead of the
+/// units its file declares (`--units`: a file in cm that says mm is read
+/// ×10), then multiplied by `scale` (`--scale`, for a scale no unit gives,
+/// such as a capture volume calibrated with the wrong wand length). The
+/// result is in millimetres, its declared units `units` where given, and
+/// one warning says what was done, so that the model records it.
+///
+/// # Errors
+/// [`crate::ErrorKind::Request`] for a scale that is not finite or lies
+/// outside 1/[`MAX_SCALE`]..[`MAX_SCALE`].
+pub fn rescale(
+    data: &mut MarkerData,
+    units: Option<handkin_io::Units>,
+    scale: Option<f64>,
+) -> Result<(), Error> {
+    if let Some(f) = scale
+        && !(f.is_finite() && (1.0 / MAX_SCALE..=MAX_SCALE).contains(&f))
+    {
+        return Err(Error::new(
+            crate::ErrorKind::Request,
+            format!(
+                "{}: --scale {f}: the factor must be a number from {} to {MAX_SCALE}",
+                data.source,
+                1.0 / MAX_SCALE
+            ),
+        ));
+    }
+    let mut factor = 1.0;
+    let mut said = Vec::new();
+    if let Some(u) = units {
+        factor *= u.to_mm_factor() / data.declared_units.to_mm_factor();
+        said.push(format!(
+            "its coordinates read in {} (--units), not the {} the file declares",
+            u.symbol(),
+            data.declared_units.symbol()
+        ));
+        data.declared_units = u;
+    }
+    if let Some(f) = scale {
+        factor *= f;
+        said.push(format!("multiplied by {f} (--scale)"));
+    }
+    if factor != 1.0 {
+        for track in &mut data.points {
+            for p in track.iter_mut().flatten() {
+                p.coords *= factor;
+            }
+        }
+    }
+    data.warnings.push(format!(
+        "rescaled: {}; every coordinate ×{factor}",
+        said.join(", then ")
+    ));
+    Ok(())
+}
+
 /// What [`prepare`] does; the default only checks for faults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Preparation {
@@ -32,6 +94,11 @@ pub struct Preparation {
     pub fill_gaps: Option<usize>,
     /// Low-pass at this cut-off, Hz ([`crate::filter::lowpass`]).
     pub lowpass_hz: Option<f64>,
+    /// Read the coordinates in these units, whatever the file declares
+    /// ([`rescale`]).
+    pub units: Option<handkin_io::Units>,
+    /// Then multiply every coordinate by this factor ([`rescale`]).
+    pub scale: Option<f64>,
 }
 
 impl Default for Preparation {
@@ -41,6 +108,8 @@ impl Default for Preparation {
             drop_faults: true,
             fill_gaps: None,
             lowpass_hz: None,
+            units: None,
+            scale: None,
         }
     }
 }
@@ -119,6 +188,9 @@ pub fn prepare(
     p: &Preparation,
 ) -> Result<Prepared, Error> {
     let mut data = data;
+    if p.units.is_some() || p.scale.is_some() {
+        rescale(&mut data, p.units, p.scale)?;
+    }
     if let Some(range) = p.frames {
         data = trim(&data, range)?;
     }

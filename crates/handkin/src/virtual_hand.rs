@@ -2129,5 +2129,6 @@ fn truth(
         bootstrap: None,
         warnings: Vec::new(),
         chain: None,
+        zero: None,
     })
 }

@@ -5,6 +5,7 @@ use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use handkin::model::{Finger, JointId, ModelJson, Side};
 use handkin::protocol::Protocol;
 use handkin::virtual_hand::{Dof, SimOptions, SimTrial, VirtualHand, simulate};
+use handkin::zero::ZeroRule;
 use handkin::{ErrorKind, io::MarkerData};
 use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
 
@@ -32,6 +33,9 @@ fn right(noise: f64, artifact: f64, seed: u64) -> SimTrial {
 fn geometric(data: &MarkerData, side: Side) -> ModelJson {
     let opts = CalibrationOptions {
         method: CalMethod::Geometric,
+        // From frame 0, the simulator's zero (its rest pose), so that the
+        // angles compare with its truth; tests/zero.rs checks the functional zero.
+        zero: ZeroRule::Frame(0),
         ..CalibrationOptions::default()
     };
     calibrate(data, &Protocol::paper42(side), &opts).unwrap()
@@ -372,6 +376,9 @@ fn a_trial_of_another_subject_prefix_is_matched_afresh() {
         &protocol,
         &CalibrationOptions {
             method: CalMethod::Geometric,
+            // From frame 0, the simulator's zero (its rest pose), so that the
+            // angles compare with its truth; tests/zero.rs checks the functional zero.
+            zero: ZeroRule::Frame(0),
             ..CalibrationOptions::default()
         },
     )

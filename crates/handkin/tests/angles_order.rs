@@ -10,6 +10,7 @@ use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use handkin::model::{JointId, ModelJson, Side};
 use handkin::protocol::Protocol;
 use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use handkin::zero::ZeroRule;
 use nalgebra::{Unit, UnitQuaternion, Vector3};
 
 /// A small deterministic generator (SplitMix64), uniform in [0, 1).
@@ -116,6 +117,9 @@ fn coupled(hand: &VirtualHand, seed: u64) -> SimTrial {
 fn calibrated(sim: &SimTrial, method: CalMethod) -> ModelJson {
     let opts = CalibrationOptions {
         method,
+        // From frame 0, the simulator's zero (its rest pose), so that the
+        // angles compare with its truth; tests/zero.rs checks the functional zero.
+        zero: ZeroRule::Frame(0),
         ..CalibrationOptions::default()
     };
     calibrate(&sim.markers, &Protocol::paper42(Side::Right), &opts).unwrap()

@@ -8,6 +8,7 @@ use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use handkin::model::{Finger, JointId, ModelJson, SegmentId, Side};
 use handkin::protocol::Protocol;
 use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use handkin::zero::ZeroRule;
 
 fn protocol() -> Protocol {
     Protocol::paper42(Side::Right)
@@ -29,6 +30,9 @@ fn coupled(seed: u64) -> SimTrial {
 fn calibrated(sim: &SimTrial, method: CalMethod) -> ModelJson {
     let opts = CalibrationOptions {
         method,
+        // From frame 0, the simulator's zero (its rest pose), so that the
+        // angles compare with its truth; tests/zero.rs checks the functional zero.
+        zero: ZeroRule::Frame(0),
         ..CalibrationOptions::default()
     };
     calibrate(&sim.markers, &protocol(), &opts).unwrap()

@@ -22,6 +22,7 @@ use handkin::filter::lowpass;
 use handkin::model::{JointId, Side};
 use handkin::protocol::Protocol;
 use handkin::virtual_hand::{Dof, HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use handkin::zero::ZeroRule;
 
 /// The cut-off, Hz.
 const CUTOFF_HZ: f64 = 6.0;
@@ -140,7 +141,12 @@ struct Pair {
 /// measures the coupled motion `seed + 1` (other noise, other motion).
 fn pair(seed: u64, rest_s: f64) -> Pair {
     let protocol = Protocol::paper42(Side::Right);
-    let opts = CalibrationOptions::default();
+    // From frame 0, the simulator's zero (its rest pose), so that the angles
+    // compare with its truth; tests/zero.rs checks the functional zero.
+    let opts = CalibrationOptions {
+        zero: ZeroRule::Frame(0),
+        ..CalibrationOptions::default()
+    };
     let cal = coupled_after_rest(seed, rest_s);
     let sim = coupled(seed + 1);
     let cal_lp = lowpass(&cal.markers, CUTOFF_HZ).unwrap();

@@ -123,6 +123,8 @@ impl Prep {
                 drop_faults: !keep_faults,
                 fill_gaps: fill_gaps.map(|n| index(py, "fill_gaps", n)).transpose()?,
                 lowpass_hz: lowpass,
+                units: None,
+                scale: None,
             },
         })
     }
@@ -270,7 +272,9 @@ pub fn read(py: Python<'_>, path: PathBuf) -> PyResult<Trial> {
 /// frames), ``keep_faults``, ``target_center_mm``, ``target_axis_deg``,
 /// ``free_tm_angle``, ``wrist_abduction`` (``"fitted"`` or ``"paper"``),
 /// ``hinge_axes`` (``"rotations"`` or ``"markers"``) and ``ball_centers``
-/// (``"poses"`` or ``"markers"``).
+/// (``"poses"`` or ``"markers"``), and ``zero``, the angles' zero the model
+/// records: ``"functional"`` (0 where the bones are in line), ``"frame:N"``
+/// or ``"static:FILE"``.
 ///
 /// The calibration's warnings are issued as ``handkin.HandkinWarning`` and
 /// kept in ``Model.warnings``. Raises ``handkin.FileError``,
@@ -282,7 +286,8 @@ pub fn read(py: Python<'_>, path: PathBuf) -> PyResult<Trial> {
     trial, protocol = None, method = None, lowpass = None, bootstrap = 50, seed = None, *,
     side = None, frames = None, time = None, fill_gaps = None, keep_faults = false,
     target_center_mm = None, target_axis_deg = None, free_tm_angle = false,
-    wrist_abduction = "fitted", hinge_axes = "rotations", ball_centers = "poses"
+    wrist_abduction = "fitted", hinge_axes = "rotations", ball_centers = "poses",
+    zero = "functional"
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn calibrate(
@@ -304,6 +309,7 @@ pub fn calibrate(
     wrist_abduction: &str,
     hinge_axes: &str,
     ball_centers: &str,
+    zero: &str,
 ) -> PyResult<Model> {
     let input = Input::from_py(py, trial)?;
     let protocol_given = protocol.is_some();
@@ -314,6 +320,7 @@ pub fn calibrate(
         None => CalMethod::Chain,
     };
     let defaults = Targets::default();
+    let zero_choice = parse::<handkin::zero::ZeroChoice>(py, zero)?;
     let opts = CalibrationOptions {
         method,
         seed: seed_arg(py, "seed", seed, DEFAULT_SEED)?,
@@ -342,6 +349,7 @@ pub fn calibrate(
         // As `calibrate --lowpass`: the calibration filters the trial itself,
         // so that each joint's zero comes from the unfiltered samples.
         lowpass_hz: lowpass,
+        zero: zero_choice.rule(),
     };
     let prep = Prep::new(py, None, frames, time, fill_gaps, keep_faults)?;
     let file = input.name();
@@ -358,7 +366,7 @@ pub fn calibrate(
         None
     };
     let result = py.detach(|| handkin::commands::calibrate_trial(&data, &protocol, &opts, said_by));
-    let cal = match result {
+    let mut cal = match result {
         Ok(cal) => cal,
         Err(TrialError::Refused(e)) => {
             let class = match e.kind() {
@@ -386,6 +394,16 @@ pub fn calibrate(
             ));
         }
     };
+    if let handkin::zero::ZeroChoice::Static(path) = &zero_choice {
+        handkin::zero::set_static(&mut cal.model, path).map_err(|e| {
+            with_context(
+                py,
+                Class::of(e.kind()),
+                &format!("handkin calibrate {file} --zero static:{}", path.display()),
+                &e,
+            )
+        })?;
+    }
     warn_all(py, &cal.model.warnings)?;
     Model::new(py, cal.model, None)
 }

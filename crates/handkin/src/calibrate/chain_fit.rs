@@ -1439,6 +1439,7 @@ fn model_file(
             .to_string(),
             start: start_name.to_string(),
         }),
+        zero: None,
     };
     // Centres beyond their segments: the chain's own, not its start's.
     let reach = super::plausibility::centre_reach_warnings(&model_json);

@@ -209,6 +209,9 @@ pub struct CalibrationOptions {
     /// estimated from the unfiltered trial, whose noise is white (DESIGN.md,
     /// "How is each joint's zero found?"). `None` (the default): no filter.
     pub lowpass_hz: Option<f64>,
+    /// The angles' zero the model records ([`crate::zero`]): where the bones
+    /// are in line (the default), or a frame of this trial.
+    pub zero: crate::zero::ZeroRule,
 }
 
 impl Default for CalibrationOptions {
@@ -223,6 +226,7 @@ impl Default for CalibrationOptions {
             hinge_axes: HingeAxes::Rotations,
             ball_centers: BallCenters::Poses,
             lowpass_hz: None,
+            zero: crate::zero::ZeroRule::Functional,
         }
     }
 }
@@ -725,6 +729,15 @@ pub fn calibrate_full(
             cal.model.warnings.push(warning);
         }
     }
+    cal.model.zero = Some(match opts.zero {
+        crate::zero::ZeroRule::Functional => crate::zero::functional(&cal.model),
+        crate::zero::ZeroRule::Frame(n) if n == cal.model.reference_frame => {
+            crate::zero::reference(&cal.model)
+        }
+        crate::zero::ZeroRule::Frame(n) => {
+            crate::zero::at_frame(&crate::angles::measure(&cal.model, data)?, n)?
+        }
+    });
     Ok(cal)
 }
 
@@ -889,6 +902,7 @@ fn hierarchical(
         bootstrap,
         warnings: Vec::new(),
         chain: None,
+        zero: None,
     };
     c.warnings
         .extend(plausibility::centre_reach_warnings(&model));

@@ -555,7 +555,7 @@ pub fn scale_warnings(model: &ModelJson) -> Vec<String> {
             "hand size: the hand measures {hand:.0} mm from wrist crease to fingertip by its phalanges, outside \
              the {lo:.0}-{hi:.0} mm of a plausible hand, though by no factor that wrong units give ({factor:.2} \
              times an adult's): some of its joints are likely misplaced (see the other warnings), or the \
-             file's scale is off"
+             file's scale is off (--scale F rescales it)"
         ));
         return out;
     }
@@ -564,7 +564,7 @@ pub fn scale_warnings(model: &ModelJson) -> Vec<String> {
             "units or scale: the hand measures {hand:.0} mm from wrist crease to fingertip by its phalanges, \
              {factor:.2} times an adult hand ({REFERENCE_HAND_LENGTH_MM:.0} mm; a plausible hand is {lo:.0}-{hi:.0} \
              mm): check the file's units (a file in cm read as mm is 10 times too large, in inches read as cm \
-             2.54 times), or rescale it"
+             2.54 times), and read it in its true units (--units mm|cm|m) or rescale it (--scale F)"
         ));
         return out;
     }
