@@ -417,7 +417,7 @@ pub fn bones_in_line(
 /// The zero at the angles `angles` measured at `frame` of the calibration
 /// trial (measured from the reference pose, with no zero), each smoothed by
 /// a local quadratic over the frames around it ([`FRAME_HALF_WINDOW_S`]).
-/// At the model's reference frame use [`reference`]: the reference pose is
+/// At the model's reference frame use [`reference()`]: the reference pose is
 /// already estimated from the joints' motion (DESIGN.md, "How is each
 /// joint's zero found?"), better than any one frame's angles.
 ///
