@@ -12,9 +12,10 @@
 mod common;
 
 use common::plain_fit_limits;
+use handkin::angles::measure;
 use handkin::calibrate::{CalMethod, CalibrationOptions, calibrate};
 use handkin::experiments::chain_compare::Class;
-use handkin::model::{JointId, ModelJson, Side};
+use handkin::model::{Finger, JointId, ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
 use handkin::virtual_hand::{HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
 use nalgebra::Vector3;
@@ -261,6 +262,23 @@ fn both_art_hands_calibrate_with_their_thumbs_and_every_joint_is_placed_or_named
         // A digit's MCP flexion axis within 30 degrees of its PIP axis, or
         // the model says it is not; every joint says what placed it.
         placed_or_named(&model, file);
+        // Flexion is flexion: measured from the bones in line, every finger's
+        // PIP flexes (past 30 degrees in this trial) and never
+        // hyperextends by more than 30 degrees, which no PIP can; a reversed
+        // axis reads the mirror image (ART's left little PIP read -95..8
+        // degrees when the axes' signs came from its joint points' offsets).
+        let angles = measure(&model, &data).unwrap();
+        for f in Finger::ALL {
+            let s = angles.joint(JointId::Pip(f)).unwrap();
+            let v: Vec<f64> = s.flexion_deg.iter().flatten().copied().collect();
+            let (lo, hi) = v
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+            assert!(
+                lo > -30.0 && hi > 30.0,
+                "{file} {f:?} PIP: {lo:.1} to {hi:.1} deg"
+            );
+        }
         if side == Side::Left {
             // ART's PIP and DIP points sit at its joints: the left hand's
             // centres lie within 6 mm of them (the right index's do not

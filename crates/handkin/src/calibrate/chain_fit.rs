@@ -34,14 +34,14 @@ use handkin_fit::{
     fit_rigid,
 };
 use handkin_io::MarkerData;
-use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 use serde_json::json;
 
 use crate::error::{Error, ErrorKind};
 use crate::model::{
-    AxesJson, ChainJson, ChainSegmentJson, FrameJson, JointId, JointJson, ModelJson, SegmentId,
-    SegmentJson,
+    AxesJson, ChainJson, ChainSegmentJson, Finger, FrameJson, JointId, JointJson, ModelJson,
+    SegmentId, SegmentJson,
 };
 use crate::protocol::{JointModel, Protocol};
 
@@ -681,8 +681,10 @@ fn relabel(model: &ChainModel, poses: &[ChainPose], nodes: &mut [Node]) {
 }
 
 /// Orients every axis as the hierarchical calibration does: positive
-/// flexion moves the distal part away from the dorsal side (where the
-/// markers are), and positive abduction is radial. A flipped axis flips its
+/// flexion moves the distal part away from the dorsal side, and positive
+/// abduction is radial. The wrist's and the fingers' flexion axes follow the
+/// hand's radial direction ([`radial_direction`]); the thumb's, or a hand
+/// with one finger, the side of the bone line its markers lie on. A flipped axis flips its
 /// angle in every frame, so that no marker moves.
 fn orient(
     model: &mut ChainModel,
@@ -692,6 +694,7 @@ fn orient(
 ) {
     let lab = chain_segment_poses(model, &poses[0]);
     let n = nodes.len();
+    let radial = radial_direction(model, &lab, nodes, side);
     let mut dorsal_of: Vec<Option<Vector3<f64>>> = vec![None; n];
     for i in 1..n {
         let Some(parent) = nodes[i].parent else {
@@ -733,7 +736,10 @@ fn orient(
         let flips = match j.kind {
             JointKind::Hinge => {
                 let u = parent_rot * j.first_axis().into_inner();
-                let flip = dorsal.is_some_and(|dv| u.cross(&distal).dot(&dv) > 0.0);
+                let flip = match radial_rule(nodes[i].joint, radial) {
+                    Some(r) => u.dot(&r) < 0.0,
+                    None => dorsal.is_some_and(|dv| u.cross(&distal).dot(&dv) > 0.0),
+                };
                 if flip {
                     let joint = ChainJoint::hinge(j.center, -j.first_axis());
                     model.segments[i].joint = Some(joint);
@@ -750,7 +756,10 @@ fn orient(
                 } else {
                     (v_now, u_lab)
                 };
-                let flip_flex = dorsal.is_some_and(|dv| flex.cross(&distal).dot(&dv) > 0.0);
+                let flip_flex = match radial_rule(nodes[i].joint, radial) {
+                    Some(r) => flex.dot(&r) < 0.0,
+                    None => dorsal.is_some_and(|dv| flex.cross(&distal).dot(&dv) > 0.0),
+                };
                 let flex = if flip_flex { -flex } else { flex };
                 let mut along = distal.cross(&flex);
                 if side == crate::model::Side::Left {
@@ -792,6 +801,49 @@ fn orient(
                 }
             }
         }
+    }
+}
+
+/// The direction a finger's or the wrist's flexion axis points for
+/// flexion to be positive, in the lab at the reference pose: radially (from
+/// the little finger's MCP towards the index's) on a right hand, ulnarly on
+/// a left. Flexion turns the bone's distal direction `d` towards the palm,
+/// `f × d · dorsal < 0`; with the dorsal normal `d × r` of a right hand (`r`
+/// radial; `r × d` on a left) that is `f · r > 0` (left: `< 0`), and a
+/// rotation about `f` leaves `f · r` as it is, so the rule holds in any
+/// pose. It needs no marker on the dorsal side of a bone, as the markers'
+/// offset from the bone line does: ART's joint points sit on the joints,
+/// where that offset is noise (it reversed every MCP of ART's left hand).
+/// `None` without two fingers' MCPs.
+fn radial_direction(
+    model: &ChainModel,
+    lab: &[Isometry3<f64>],
+    nodes: &[Node],
+    side: crate::model::Side,
+) -> Option<Vector3<f64>> {
+    let mcp = |f: Finger| -> Option<Point3<f64>> {
+        let i = nodes
+            .iter()
+            .position(|nd| nd.joint == Some(JointId::Mcp(f)))?;
+        let parent = nodes[i].parent?;
+        Some(lab[parent] * model.segments[i].joint.as_ref()?.center)
+    };
+    let present: Vec<Point3<f64>> = Finger::ALL.iter().filter_map(|&f| mcp(f)).collect();
+    let (first, last) = (present.first()?, present.last()?);
+    let r = (first - last).try_normalize(1e-6)?;
+    Some(match side {
+        crate::model::Side::Right => r,
+        crate::model::Side::Left => -r,
+    })
+}
+
+/// The radial rule's direction for `joint`'s flexion axis: the wrist's and
+/// the fingers' joints ([`radial_direction`]); `None` for the thumb's, whose
+/// flexion axes lie across the hand's.
+fn radial_rule(joint: Option<JointId>, radial: Option<Vector3<f64>>) -> Option<Vector3<f64>> {
+    match joint? {
+        JointId::Wrist | JointId::Mcp(_) | JointId::Pip(_) | JointId::Dip(_) => radial,
+        _ => None,
     }
 }
 
