@@ -364,6 +364,44 @@ pub struct ModelJson {
     pub zero: Option<crate::zero::ZeroJson>,
 }
 
+impl ModelJson {
+    /// Where the model holds a number that is not finite (a centre, an axis,
+    /// a frame or a marker), as `joints.<id>.<field>` or
+    /// `segments.<id>.<field>`: JSON would write it as `null`, which no
+    /// reader of the model accepts. Empty for a sound model.
+    pub fn non_finite(&self) -> Vec<String> {
+        let bad = |v: &[f64]| v.iter().any(|x| !x.is_finite());
+        let frame = |f: &FrameJson| bad(&f.origin) || bad(&f.x) || bad(&f.y) || bad(&f.z);
+        let axes = |a: &AxesJson| bad(&a.flexion) || a.abduction.is_some_and(|b| bad(&b));
+        let mut out = Vec::new();
+        for (id, j) in &self.joints {
+            for (field, is_bad) in [
+                ("center", bad(&j.center)),
+                ("axes", axes(&j.axes)),
+                ("center_in_parent", bad(&j.center_in_parent)),
+                ("axes_in_parent", axes(&j.axes_in_parent)),
+                (
+                    "functional_frame",
+                    j.functional_frame.as_ref().is_some_and(frame),
+                ),
+            ] {
+                if is_bad {
+                    out.push(format!("joints.{id}.{field}"));
+                }
+            }
+        }
+        for (id, seg) in &self.segments {
+            if seg.markers.values().any(|m| bad(m)) {
+                out.push(format!("segments.{id}.markers"));
+            }
+            if seg.lab_from_segment.as_ref().is_some_and(frame) {
+                out.push(format!("segments.{id}.lab_from_segment"));
+            }
+        }
+        out
+    }
+}
+
 /// The whole-chain model: each segment's joint in its parent's coordinates.
 ///
 /// A segment's coordinates are its parent's, moved to the joint's centre,

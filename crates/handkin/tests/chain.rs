@@ -419,5 +419,20 @@ fn the_glove_recording_calibrates_with_its_unmarked_phalanges_posed_through_the_
             "{what}: {:?}",
             model.warnings
         );
+        // The model file reads back as written (a segment with no markers
+        // once gave its joint's functional frame NaNs, written as nulls that
+        // no reader accepts), and measures the trial it came from.
+        assert!(
+            model.non_finite().is_empty(),
+            "{what}: {:?}",
+            model.non_finite()
+        );
+        let text = serde_json::to_string(&model).unwrap();
+        let back: ModelJson = serde_json::from_str(&text).unwrap();
+        let angles = measure(&back, &data).unwrap();
+        assert!(
+            angles.joint(JointId::Pip(Finger::Index)).is_some(),
+            "{what}: no index PIP measured"
+        );
     }
 }

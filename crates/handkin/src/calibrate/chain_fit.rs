@@ -1393,13 +1393,29 @@ fn model_file(
         let to_lab = |v: &Vector3<f64>| parent_pose.rotation * v;
         let flexion = to_lab(&flex_parent);
         let abduction = abd_parent.map(|a| to_lab(&a));
-        let distal = lab[i].rotation * super::centroid(&seg.markers).coords
-            + lab[i].translation.vector
-            - center_lab.coords;
-        let y = match abduction {
-            Some(a) => (a - flexion * flexion.dot(&a)).normalize(),
-            None => (distal - flexion * flexion.dot(&distal)).normalize(),
+        // Towards the segment's markers, or (a segment posed through the
+        // chain, with none) towards the next joint's centre.
+        let beyond = if seg.markers.is_empty() {
+            (i + 1..nodes.len())
+                .find(|&k| nodes[k].parent == Some(i))
+                .and_then(|k| model.segments[k].joint.as_ref())
+                .map(|jk| lab[i] * jk.center)
+        } else {
+            Some(lab[i] * super::centroid(&seg.markers))
         };
+        let distal = beyond.map_or(Vector3::zeros(), |p| p.coords - center_lab.coords);
+        let y = match abduction {
+            Some(a) => a - flexion * flexion.dot(&a),
+            None => distal - flexion * flexion.dot(&distal),
+        };
+        // A direction along the flexion axis (or none) gives no second axis:
+        // any normal to the flexion axis then serves, never a NaN.
+        let y = y.try_normalize(1e-9).unwrap_or_else(|| {
+            flexion
+                .cross(&Vector3::x())
+                .try_normalize(1e-6)
+                .unwrap_or_else(|| flexion.cross(&Vector3::y()).normalize())
+        });
         let d = extras.determined[i].as_ref();
         let child_rms = {
             let r = &fit.marker_rms_mm[first[i]..first[i] + seg.markers.len()];

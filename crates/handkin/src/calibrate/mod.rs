@@ -729,6 +729,18 @@ pub fn calibrate_full(
             cal.model.warnings.push(warning);
         }
     }
+    let bad = cal.model.non_finite();
+    if !bad.is_empty() {
+        return Err(Error::new(
+            crate::error::ErrorKind::Fit,
+            format!(
+                "{}: the calibration gave values that are not numbers at {}; no model is written \
+                 (please report this file)",
+                data.source,
+                bad.join(", ")
+            ),
+        ));
+    }
     cal.model.zero = Some(match opts.zero {
         crate::zero::ZeroRule::Functional => crate::zero::functional(&cal.model),
         crate::zero::ZeroRule::Frame(n) if n == cal.model.reference_frame => {
