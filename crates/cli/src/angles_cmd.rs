@@ -150,7 +150,7 @@ fn angles_one(
     file: &Path,
     out: Option<&Path>,
 ) -> anyhow::Result<Angles> {
-    let prepared = a.trial.prepare_full(
+    let prepared = a.trial.prepare_used(
         handkin::trial::read(file)?,
         &handkin::prepare::model_groups(model),
     )?;

@@ -109,6 +109,7 @@ impl TrialArgs {
             lowpass_hz: self.lowpass,
             units: self.units,
             scale: self.scale,
+            faults_in_groups_only: false,
         })
     }
 
@@ -125,12 +126,28 @@ impl TrialArgs {
         Ok(prepare(data, groups, &self.preparation()?)?)
     }
 
+    /// [`TrialArgs::prepare_full`] for a command that uses only the
+    /// segments' markers (`angles`): no other marker is checked for faults,
+    /// so no warning names a marker the protocol leaves out.
+    pub fn prepare_used(
+        &self,
+        data: MarkerData,
+        groups: &[Vec<String>],
+    ) -> anyhow::Result<Prepared> {
+        let p = Preparation {
+            faults_in_groups_only: true,
+            ..self.preparation()?
+        };
+        Ok(prepare(data, groups, &p)?)
+    }
+
     /// [`TrialArgs::prepare_full`], the data alone.
     pub fn prepare(&self, data: MarkerData, groups: &[Vec<String>]) -> anyhow::Result<MarkerData> {
         Ok(self.prepare_full(data, groups)?.data)
     }
 
-    /// [`TrialArgs::prepare`] without the low-pass, for a calibration: it
+    /// [`TrialArgs::prepare`] without the low-pass, and with only the
+    /// segments' markers checked for faults, for a calibration: it
     /// filters the trial itself (`CalibrationOptions::lowpass_hz`, given
     /// `--lowpass`), so that the joints' zero at frame 0 comes from the
     /// unfiltered samples (DESIGN.md, "How is each joint's zero found?").
@@ -141,6 +158,7 @@ impl TrialArgs {
     ) -> anyhow::Result<MarkerData> {
         let p = Preparation {
             lowpass_hz: None,
+            faults_in_groups_only: true,
             ..self.preparation()?
         };
         Ok(prepare(data, groups, &p)?.data)

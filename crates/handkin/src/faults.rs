@@ -213,9 +213,31 @@ fn midpoint_offsets(path: &[Option<Point3<f64>>]) -> Vec<f64> {
 /// # Errors
 /// A group naming a marker the trial does not have, or a marker in two groups.
 pub fn drop_faults(data: &MarkerData, segments: &[Vec<usize>]) -> Result<Faults, Error> {
+    drop_faults_of(data, segments, false)
+}
+
+/// [`drop_faults`], checking only the markers in `segments` when
+/// `grouped_only` (a calibration or a measurement, which use no other
+/// marker: the others are left as they are, and no warning names them).
+///
+/// # Errors
+/// As [`drop_faults`].
+pub fn drop_faults_of(
+    data: &MarkerData,
+    segments: &[Vec<usize>],
+    grouped_only: bool,
+) -> Result<Faults, Error> {
     let owner = owners(data, segments)?;
     let mut scan = Scan::new(data);
     scan.check_paths();
+    if grouped_only {
+        for (m, o) in owner.iter().enumerate() {
+            if o.is_none() {
+                scan.dropped[m].iter_mut().for_each(|d| *d = false);
+                scan.off_by[m] = 0.0;
+            }
+        }
+    }
     let shapes: Vec<Shape> = segments
         .iter()
         .filter(|s| s.len() >= 2)

@@ -99,6 +99,10 @@ pub struct Preparation {
     pub units: Option<handkin_io::Units>,
     /// Then multiply every coordinate by this factor ([`rescale`]).
     pub scale: Option<f64>,
+    /// Check for faults only the markers in the groups (a calibration or a
+    /// measurement, which use no other): the others keep their samples, and
+    /// no warning names them.
+    pub faults_in_groups_only: bool,
 }
 
 impl Default for Preparation {
@@ -110,6 +114,7 @@ impl Default for Preparation {
             lowpass_hz: None,
             units: None,
             scale: None,
+            faults_in_groups_only: false,
         }
     }
 }
@@ -197,7 +202,7 @@ pub fn prepare(
     let indices = resolve_groups(&data, groups);
     let mut dropped = 0;
     if p.drop_faults {
-        let f = crate::faults::drop_faults(&data, &indices)?;
+        let f = crate::faults::drop_faults_of(&data, &indices, p.faults_in_groups_only)?;
         dropped = f.count();
         data = f.data;
     }

@@ -354,6 +354,10 @@ fn placed_or_named(model: &ModelJson, what: &str) {
         );
     }
     for f in ["index", "middle", "ring", "little"] {
+        // A finger the protocol leaves out has no joints to check.
+        if !model.joints.contains_key(&format!("{f}_mcp")) {
+            continue;
+        }
         let (u, v) = (
             Vector3::from(model.joints[&format!("{f}_mcp")].axes.flexion),
             Vector3::from(model.joints[&format!("{f}_pip")].axes.flexion),
@@ -434,5 +438,72 @@ fn the_glove_recording_calibrates_with_its_unmarked_phalanges_posed_through_the_
             angles.joint(JointId::Pip(Finger::Index)).is_some(),
             "{what}: no index PIP measured"
         );
+    }
+}
+
+#[test]
+fn biobuddys_arm_calibrates_its_wrist_and_names_the_finger_joints_one_marker_cannot_place() {
+    // biobuddy's hip and knee trials (Qualisys, MIT licence; in the shared
+    // data only, 2-4 MB each): a forearm cluster and the styloids, two
+    // metacarpal-head markers and one fingertip. Their arm moves little.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/biobuddy/functional_trials");
+    if !dir.exists() {
+        eprintln!("skipped: {} is absent", dir.display());
+        return;
+    }
+    let p = shipped("biobuddy-right-arm.toml");
+    for (file, wrist_by_data) in [("right_hip.c3d", true), ("right_knee.c3d", false)] {
+        let data = handkin::trial::read(&dir.join(file)).unwrap();
+        let model = calibrate(&data, &p, &chain()).unwrap();
+        let ids: Vec<&str> = model.joints.keys().map(String::as_str).collect();
+        assert_eq!(
+            ids,
+            ["middle_dip", "middle_mcp", "middle_pip", "wrist"],
+            "{file}"
+        );
+        placed_or_named(&model, file);
+        // One fingertip marker against the MCP's, PIP's and DIP's four
+        // degrees of freedom: the MCP is the proportions', and one warning
+        // says why.
+        assert_eq!(
+            model.joints["middle_mcp"].determined.as_deref(),
+            Some("prior"),
+            "{file}"
+        );
+        assert!(
+            model
+                .warnings
+                .iter()
+                .any(|w| w.contains("1 marker beyond it for the 4 degrees")),
+            "{file}: {:?}",
+            model.warnings
+        );
+        // The middle finger's flexion axes point one way.
+        let f = |j: &str| Vector3::from(model.joints[j].axes.flexion);
+        assert!(f("middle_pip").dot(&f("middle_dip")) > 0.0, "{file}");
+        // The wrist: where its motion places it, within 30 mm of the
+        // styloids' midpoint (ISB's wrist centre, Wu et al. 2005; the markers
+        // sit on the skin, 70 mm apart). The knee trial's wrist moves 4
+        // degrees: the proportions place it, and the model says so.
+        let wrist = &model.joints["wrist"];
+        if wrist_by_data {
+            assert_eq!(wrist.determined.as_deref(), Some("data"), "{file}");
+            let mid = |a: &str, b: &str| {
+                let at = |l: &str| {
+                    data.points[data.marker_index(l).unwrap()][0]
+                        .unwrap()
+                        .coords
+                };
+                (at(a) + at(b)) / 2.0
+            };
+            let e = (Vector3::from(wrist.center) - mid("RUS", "RRS")).norm();
+            assert!(
+                e < 30.0,
+                "{file}: the wrist is {e:.1} mm from the styloids' midpoint"
+            );
+        } else {
+            assert_eq!(wrist.determined.as_deref(), Some("prior"), "{file}");
+        }
     }
 }

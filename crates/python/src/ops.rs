@@ -125,6 +125,7 @@ impl Prep {
                 lowpass_hz: lowpass,
                 units: None,
                 scale: None,
+                faults_in_groups_only: false,
             },
         })
     }
@@ -351,7 +352,9 @@ pub fn calibrate(
         lowpass_hz: lowpass,
         zero: zero_choice.rule(),
     };
-    let prep = Prep::new(py, None, frames, time, fill_gaps, keep_faults)?;
+    // As the command line: only the protocol's markers are checked for faults.
+    let mut prep = Prep::new(py, None, frames, time, fill_gaps, keep_faults)?;
+    prep.p.faults_in_groups_only = true;
     let file = input.name();
     let data = input.data(py)?;
     let data = prep
@@ -462,7 +465,9 @@ pub fn angles<'py>(
             .cast_into::<Model>()?;
         loaded.get()
     };
-    let prep = Prep::new(py, lowpass, frames, time, fill_gaps, keep_faults)?;
+    // As the command line: only the model's markers are checked for faults.
+    let mut prep = Prep::new(py, lowpass, frames, time, fill_gaps, keep_faults)?;
+    prep.p.faults_in_groups_only = true;
     let file = input.name();
     let data = input.data(py)?;
     let prepared = prep.run(py, data, &handkin::prepare::model_groups(&model.model))?;

@@ -683,8 +683,10 @@ fn relabel(model: &ChainModel, poses: &[ChainPose], nodes: &mut [Node]) {
 /// Orients every axis as the hierarchical calibration does: positive
 /// flexion moves the distal part away from the dorsal side, and positive
 /// abduction is radial. The wrist's and the fingers' flexion axes follow the
-/// hand's radial direction ([`radial_direction`]); the thumb's, or a hand
-/// with one finger, the side of the bone line its markers lie on. A flipped axis flips its
+/// hand's radial direction ([`radial_direction`]); a PIP, a DIP or the
+/// thumb's IP without it follows the digit's joint before it
+/// ([`digit_parent`]); the rest (the thumb's TM and MCP, a hand with one
+/// finger), the side of the bone line its markers lie on. A flipped axis flips its
 /// angle in every frame, so that no marker moves.
 fn orient(
     model: &mut ChainModel,
@@ -696,6 +698,9 @@ fn orient(
     let n = nodes.len();
     let radial = radial_direction(model, &lab, nodes, side);
     let mut dorsal_of: Vec<Option<Vector3<f64>>> = vec![None; n];
+    // Each joint's flexion axis in the lab once oriented, for the joints
+    // beyond it in the digit.
+    let mut flexion_of: Vec<Option<Vector3<f64>>> = vec![None; n];
     for i in 1..n {
         let Some(parent) = nodes[i].parent else {
             continue;
@@ -736,10 +741,18 @@ fn orient(
         let flips = match j.kind {
             JointKind::Hinge => {
                 let u = parent_rot * j.first_axis().into_inner();
-                let flip = match radial_rule(nodes[i].joint, radial) {
-                    Some(r) => u.dot(&r) < 0.0,
-                    None => dorsal.is_some_and(|dv| u.cross(&distal).dot(&dv) > 0.0),
+                let inner = digit_parent(nodes[i].joint).and_then(|pj| {
+                    let k = nodes.iter().position(|nd| nd.joint == Some(pj))?;
+                    flexion_of[k]
+                });
+                let flip = match (radial_rule(nodes[i].joint, radial), inner) {
+                    (Some(r), _) => u.dot(&r) < 0.0,
+                    // The digit's joint before it, already oriented: a digit
+                    // flexes about nearly parallel axes, all one way.
+                    (None, Some(f)) => u.dot(&f) < 0.0,
+                    (None, None) => dorsal.is_some_and(|dv| u.cross(&distal).dot(&dv) > 0.0),
                 };
+                flexion_of[i] = Some(if flip { -u } else { u });
                 if flip {
                     let joint = ChainJoint::hinge(j.center, -j.first_axis());
                     model.segments[i].joint = Some(joint);
@@ -761,6 +774,7 @@ fn orient(
                     None => dorsal.is_some_and(|dv| flex.cross(&distal).dot(&dv) > 0.0),
                 };
                 let flex = if flip_flex { -flex } else { flex };
+                flexion_of[i] = Some(flex);
                 let mut along = distal.cross(&flex);
                 if side == crate::model::Side::Left {
                     along = -along;
@@ -835,6 +849,18 @@ fn radial_direction(
         crate::model::Side::Right => r,
         crate::model::Side::Left => -r,
     })
+}
+
+/// The joint before `joint` in its digit whose flexion axis it runs nearly
+/// parallel to: a finger's MCP for its PIP, its PIP for its DIP, the
+/// thumb's MCP for its IP (the paper gives the two one axis).
+fn digit_parent(joint: Option<JointId>) -> Option<JointId> {
+    match joint? {
+        JointId::Pip(f) => Some(JointId::Mcp(f)),
+        JointId::Dip(f) => Some(JointId::Pip(f)),
+        JointId::ThumbIp => Some(JointId::ThumbMcp),
+        _ => None,
+    }
 }
 
 /// The radial rule's direction for `joint`'s flexion axis: the wrist's and
@@ -1242,6 +1268,13 @@ fn prior_warning(
         .iter()
         .map(|(j, d)| {
             let more = match d.rom_needed_deg {
+                _ if d.too_few_markers() => format!(
+                    "{} marker{} beyond it for the {} degrees of freedom of it and the joints beyond: no \
+                     frame tells their angles apart; a marker on its child segment would",
+                    d.markers_beyond,
+                    if d.markers_beyond == 1 { "" } else { "s" },
+                    d.dof_beyond
+                ),
                 _ if d.too_still() => format!(
                     "the markers beyond it move only {:.1} mm against {}, under the {:.1} mm that can show a \
                      joint: move it",

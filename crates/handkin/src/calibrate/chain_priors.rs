@@ -71,6 +71,10 @@ pub(super) struct Determination {
     pub(super) motion_mm: f64,
     /// The least motion that can show a joint, mm ([`min_motion_mm`]).
     pub(super) min_motion_mm: f64,
+    /// The markers on its child and the segments beyond.
+    pub(super) markers_beyond: usize,
+    /// The degrees of freedom of the joint and of every joint beyond it.
+    pub(super) dof_beyond: usize,
 }
 
 /// The least motion of a joint's markers against its parent, mm, that can
@@ -103,13 +107,26 @@ impl Determination {
         self.motion_mm < self.min_motion_mm
     }
 
+    /// Whether the markers beyond the joint are too few to pose its part
+    /// of the chain in one frame: three coordinates per marker against the
+    /// degrees of freedom of the joint and of those beyond it. Then the
+    /// data cannot tell its angles from theirs, whatever the motion (one
+    /// fingertip marker beyond an MCP, a PIP and a DIP: 3 against 4).
+    pub(super) fn too_few_markers(&self) -> bool {
+        3 * self.markers_beyond < self.dof_beyond
+    }
+
     /// Whether the prior, not the data, places the joint.
     pub(super) fn by_prior(&self) -> bool {
         // An expected error that is NaN counts as not determined.
         let determined = self.expected_mm.partial_cmp(&self.prior_sd_mm)
             != Some(std::cmp::Ordering::Greater)
             && self.expected_mm.is_finite();
-        self.held || self.too_still() || self.rom_deg >= MAX_RANGE_DEG || !determined
+        self.held
+            || self.too_few_markers()
+            || self.too_still()
+            || self.rom_deg >= MAX_RANGE_DEG
+            || !determined
     }
 }
 
@@ -280,6 +297,7 @@ pub(super) fn determine(
             if markers.is_empty() {
                 return None;
             }
+            let markers_beyond = markers.len();
             let rms = (sq.iter().sum::<f64>() / sq.len().max(1) as f64).sqrt();
             let noise = (rms / 3f64.sqrt()).max(0.01);
             let tau = (taus.iter().sum::<f64>() / taus.len() as f64).max(1.0);
@@ -370,6 +388,16 @@ pub(super) fn determine(
                 held: false,
                 motion_mm: subtree_motion(model, poses, observed, tree, &subtree, i),
                 min_motion_mm: min_motion_mm(noise),
+                markers_beyond,
+                dof_beyond: subtree
+                    .iter()
+                    .filter_map(|&s| model.segments[s].joint.as_ref())
+                    .map(|js| match js.kind {
+                        JointKind::Hinge | JointKind::ParallelHinge => 1,
+                        JointKind::TwoAxis { .. } => 2,
+                        JointKind::Ball => 3,
+                    })
+                    .sum(),
             };
             d.set_prior_sd(prior_sd_mm(tree, model, i, hand_mm));
             Some(d)

@@ -520,7 +520,15 @@ pub fn axis_alignment_warnings(model: &ModelJson) -> Vec<String> {
 
 /// The phalanges' centre-to-centre lengths the model gives, mm.
 fn segment_lengths(model: &ModelJson) -> Vec<(SegmentId, f64)> {
-    let centre = |j: JointId| model.joints.get(&j.id()).map(|x| Vector3::from(x.center));
+    // A joint the hand's proportions place (a chain's `determined: "prior"`)
+    // measures nothing: its place came from the hand's size.
+    let centre = |j: JointId| {
+        model
+            .joints
+            .get(&j.id())
+            .filter(|x| x.determined.as_deref() != Some("prior"))
+            .map(|x| Vector3::from(x.center))
+    };
     let mut pairs = vec![
         (SegmentId::ThumbMc, JointId::ThumbTm, JointId::ThumbMcp),
         (SegmentId::ThumbPp, JointId::ThumbMcp, JointId::ThumbIp),
