@@ -106,15 +106,46 @@ fn the_sparse_protocol_is_refused_by_the_hierarchical_calibration_and_served_by_
 
 #[test]
 fn at_the_papers_settings_a_sparse_hand_stays_within_a_plain_fits_limits() {
+    // 32 markers (two per proximal and middle phalanx, one per nail), on the
+    // adult hand and on three varied subjects.
     let sparse = Protocol::from_toml(&sparse_toml(), "sparse.toml").unwrap();
-    for seed in 0..2 {
-        let sim = trial(1.0, seed);
+    let mut sims: Vec<(String, SimTrial)> = (0..2)
+        .map(|seed| (format!("adult, seed {seed}"), trial(1.0, seed)))
+        .collect();
+    for subject in 1..=3 {
+        let opts = SimOptions {
+            noise_mm: 1.0,
+            artifact_mm: 1.0,
+            seed: 1300 + subject,
+            motion: HandMotion::coupled(subject),
+            ..SimOptions::default()
+        };
+        let sim = simulate(
+            &VirtualHand::subject(subject),
+            &opts,
+            &Protocol::paper42(Side::Right),
+        )
+        .unwrap();
+        sims.push((format!("subject {subject}"), sim));
+    }
+    for (what, sim) in &sims {
         let model = calibrate(&sim.markers, &sparse, &chain()).unwrap();
         for (j, c, a) in lab_errors(&model, &sim.truth) {
-            let (c_max, a_max) = plain_fit_limits(Class::of(j));
+            let (c_max, mut a_max) = plain_fit_limits(Class::of(j));
+            if j == JointId::ThumbTm {
+                // The calibration holds the TM's two axes at 90 degrees (the
+                // default; --free-tm-angle frees it); the varied subjects'
+                // true axes are 72-77 degrees apart (Hollister et al. 1992),
+                // so no fit that holds them square can come nearer than that
+                // misfit allows. The 42-marker calibrations, chain and esm,
+                // were 8-16 degrees off on these three subjects.
+                let t = &sim.truth.joints["thumb_tm"].axes;
+                let gap = 90.0 - angle_deg(&t.flexion, &t.abduction.unwrap());
+                a_max += gap.abs();
+            }
             assert!(
                 c <= c_max && a <= a_max,
-                "seed {seed} {j}: {c:.2} mm, {a:.2} deg (limits {c_max} mm, {a_max} deg)"
+                "{what} {j}: {c:.2} mm, {a:.2} deg (limits {c_max} mm, {a_max:.1} deg)"
             );
         }
     }
