@@ -1121,6 +1121,11 @@ pub(super) fn calibrate_chain(
     // Labels and signs from the fitted chain, not the start's.
     relabel(&fit.model, &fit.poses, &mut nodes);
     orient(&mut fit.model, &mut fit.poses, &mut nodes, protocol.side);
+    for &i in &held {
+        if let Some(d) = determined[i].as_mut() {
+            d.held = true;
+        }
+    }
     let prior_held: Vec<(JointId, &super::chain_priors::Determination)> = held
         .iter()
         .filter_map(|&i| Some((nodes[i].joint?, determined[i].as_ref()?)))
@@ -1160,11 +1165,6 @@ pub(super) fn calibrate_chain(
              (Huber's loss): ghost samples, label swaps or skin artefact",
             fit.outliers
         ));
-    }
-    for &i in &held {
-        if let Some(d) = determined[i].as_mut() {
-            d.held = true;
-        }
     }
     let extras = ChainExtras {
         determined,
@@ -1282,6 +1282,11 @@ fn prior_warning(
                     j.parent(),
                     d.min_motion_mm
                 ),
+                _ if d.held && d.expected_mm <= d.prior_sd_mm => {
+                    "the fit put it where no hand has a joint (see the warning on where), so its markers' \
+                     motion, though enough, does not hold it"
+                        .to_string()
+                }
                 _ if d.rom_deg >= super::chain_priors::MAX_RANGE_DEG => {
                     "its fitted angle spins through a half turn or more, so its markers do not hold it"
                         .to_string()
