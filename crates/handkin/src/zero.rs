@@ -367,6 +367,10 @@ pub fn hinge_in_line(
     Some((th, moved.angle(t)))
 }
 
+/// Residuals (radians) closer than this count as equal when choosing
+/// between the two solutions of [`bones_in_line`]: 0.01°.
+const RESIDUAL_TIE: f64 = 1.7e-4;
+
 /// A 2-DoF joint split `Q = R_u(α) · R_v(β)`: the (α, β) with `Q w = t`
 /// nearest the reference pose (the smaller largest angle of the two
 /// solutions), and the angle left between `Q w` and `t` (radians; 0 unless
@@ -402,9 +406,14 @@ pub fn bones_in_line(
         let q = nalgebra::Rotation3::from_axis_angle(u, alpha)
             * nalgebra::Rotation3::from_axis_angle(v, beta);
         let left = (q * w.into_inner()).angle(t);
+        // The solution nearer the reference pose, unless it leaves the
+        // lines clearly further apart (by more than RESIDUAL_TIE): the two
+        // solutions' residuals differ by rounding alone where the cones
+        // meet, and a rounding-sized preference once picked the far
+        // solution, a finger turned half a turn about itself.
         let worse = |o: &(f64, f64, f64)| {
-            (left - o.2) > 1e-9
-                || ((left - o.2).abs() <= 1e-9
+            (left - o.2) > RESIDUAL_TIE
+                || ((left - o.2).abs() <= RESIDUAL_TIE
                     && alpha.abs().max(beta.abs()) >= o.0.abs().max(o.1.abs()))
         };
         if best.as_ref().is_none_or(|o| !worse(o)) {
@@ -610,6 +619,21 @@ mod tests {
                 (a - al).abs() < 1e-9 && (b - be).abs() < 1e-9,
                 "{a} {b} vs {al} {be}"
             );
+        }
+    }
+
+    #[test]
+    fn of_two_solutions_the_one_nearer_the_reference_pose_is_chosen() {
+        // Bones almost in line, the cones all but tangent: the near solution
+        // is a degree or less, never the half turn that also lines them up.
+        let u = u3(0.0, 0.0, 1.0);
+        let v = u3(0.0, 1.0, 0.0);
+        let t = u3(1.0, 0.0, 0.0);
+        for (al, be) in [(0.01, 0.003), (-0.013, 0.002), (0.0, 1e-7), (2e-8, -3e-8)] {
+            let q0 = Rotation3::from_axis_angle(&u, al) * Rotation3::from_axis_angle(&v, be);
+            let w = Unit::new_normalize(q0.inverse() * t.into_inner());
+            let (a, b, _) = bones_in_line(&u, &v, &w, &t).unwrap();
+            assert!(a.abs() < 0.05 && b.abs() < 0.05, "{a} {b} for {al} {be}");
         }
     }
 
