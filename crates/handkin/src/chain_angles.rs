@@ -166,7 +166,12 @@ pub fn chain_model(model: &ModelJson) -> Result<Option<ChainModel>, Error> {
         let joint_id = cs.joint.as_deref().ok_or_else(|| bad("no joint"))?;
         let joint = JointId::from_id(joint_id)
             .ok_or_else(|| bad(&format!("an unknown joint {joint_id:?}")))?;
-        if joint.child() != sid || joint.parent().id() != *parent_id {
+        // A forearm hanging from the dorsum by the wrist runs against the
+        // anatomy: the wrist's parent is the chain's child.
+        let hanging = joint == JointId::Wrist
+            && sid == SegmentId::Forearm
+            && *parent_id == SegmentId::Dorsum.id();
+        if !hanging && (joint.child() != sid || joint.parent().id() != *parent_id) {
             return Err(bad(&format!(
                 "joint {joint} joins {} to {}, not {seg} to {parent_id}",
                 joint.child(),
@@ -267,6 +272,10 @@ struct ChainJointInfo {
     first_is_flexion: bool,
     /// The reference angles, radians.
     reference: [f64; 2],
+    /// A forearm hanging from the dorsum: the chain's angles are the
+    /// forearm's against the dorsum, so the wrist's are their negatives,
+    /// and the axis fixed in the forearm is the chain's second.
+    reversed: bool,
 }
 
 /// Every frame's fitted state, and where each segment was seen.
@@ -356,6 +365,7 @@ impl ChainMeasurer {
                 kind: cj.kind,
                 first_is_flexion: chain_json.segments[s].first_axis != "abduction",
                 reference: reference.joints[s].angles,
+                reversed: joint.child().id() != chain_json.segments[s].segment,
             });
         }
         Ok(Some(Self {
@@ -541,7 +551,7 @@ impl ChainMeasurer {
             }
             let order = match info.kind {
                 JointKind::TwoAxis { .. } => Some(TwoAxisOrder {
-                    parent_axis: if info.first_is_flexion {
+                    parent_axis: if info.first_is_flexion != info.reversed {
                         Dof::Flexion
                     } else {
                         Dof::Abduction
@@ -579,7 +589,8 @@ fn wrap(a: f64) -> f64 {
 
 /// A joint's (flexion, abduction) from the reference, degrees.
 fn angles_of(info: &ChainJointInfo, a: &JointAngles) -> (Option<f64>, Option<f64>) {
-    let d = |k: usize| Some(wrap(a.angles[k] - info.reference[k]).to_degrees());
+    let sign = if info.reversed { -1.0 } else { 1.0 };
+    let d = |k: usize| Some(sign * wrap(a.angles[k] - info.reference[k]).to_degrees());
     match info.kind {
         JointKind::Hinge | JointKind::ParallelHinge => (d(0), None),
         JointKind::TwoAxis { .. } if info.first_is_flexion => (d(0), d(1)),

@@ -18,6 +18,7 @@ use handkin::experiments::chain_compare::Class;
 use handkin::model::{Finger, JointId, ModelJson, Side};
 use handkin::protocol::{DEFAULT_TOML, Protocol};
 use handkin::virtual_hand::{HandMotion, SimOptions, SimTrial, VirtualHand, simulate};
+use handkin::zero::ZeroRule;
 use nalgebra::Vector3;
 
 /// Two markers on every proximal and middle phalanx and on the thumb's
@@ -537,4 +538,79 @@ fn biobuddys_arm_calibrates_its_wrist_and_names_the_finger_joints_one_marker_can
             assert_eq!(wrist.determined.as_deref(), Some("prior"), "{file}");
         }
     }
+}
+
+#[test]
+fn a_forearm_with_two_markers_hangs_from_the_dorsum_and_gives_the_wrist() {
+    // The forearm's two styloid markers only (RSP, USP): too few for the
+    // chain's root, so the dorsum is the root and the forearm hangs from it
+    // by the wrist. One marker (WRS) places the wrist's centre but not its
+    // axes, and the model says so.
+    let sim = trial(1.0, 4);
+    let with = |forearm: &str| {
+        let toml = DEFAULT_TOML.replace(
+            "forearm = [\"RSP\", \"USP\", \"WRS\"]",
+            &format!("forearm = {forearm}"),
+        );
+        assert_ne!(
+            toml, DEFAULT_TOML,
+            "the default protocol's forearm line moved"
+        );
+        Protocol::from_toml(&toml, "forearm.toml").unwrap()
+    };
+    let opts = CalibrationOptions {
+        zero: ZeroRule::Frame(0),
+        ..chain()
+    };
+    let two = calibrate(&sim.markers, &with("[\"RSP\", \"USP\"]"), &opts).unwrap();
+    let wrist = &two.joints["wrist"];
+    assert_eq!(wrist.determined.as_deref(), Some("data"));
+    assert_eq!(
+        (wrist.parent.as_str(), wrist.child.as_str()),
+        ("forearm", "dorsum")
+    );
+    let (c_max, a_max) = plain_fit_limits(Class::Wrist);
+    for (j, c, a) in lab_errors(&two, &sim.truth) {
+        let (c_lim, a_lim) = plain_fit_limits(Class::of(j));
+        assert!(c <= c_lim && a <= a_lim, "{j}: {c:.2} mm, {a:.2} deg");
+        if j == JointId::Wrist {
+            assert!(c <= c_max && a <= a_max, "wrist: {c:.2} mm, {a:.2} deg");
+        }
+    }
+    // The wrist's angles, measured through the chain, are the hand's against
+    // the forearm: their signs and order as the truth's (abduction fixed in
+    // the forearm), within 2 degrees RMS.
+    let angles = measure(&two, &sim.markers).unwrap();
+    let s = angles.joint(JointId::Wrist).unwrap();
+    let t = sim
+        .true_angles
+        .iter()
+        .find(|t| t.joint == JointId::Wrist)
+        .unwrap();
+    for (got, want, dof) in [
+        (&s.flexion_deg, &t.flexion_deg, "flexion"),
+        (
+            s.abduction_deg.as_ref().unwrap(),
+            t.abduction_deg.as_ref().unwrap(),
+            "abduction",
+        ),
+    ] {
+        let d: Vec<f64> = got
+            .iter()
+            .zip(want)
+            .filter_map(|(g, w)| g.map(|g| g - w))
+            .collect();
+        assert_eq!(d.len(), want.len(), "{dof}: frames without an angle");
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+        assert!(rms < 2.0, "wrist {dof}: {rms:.2} deg RMS");
+    }
+    let one = calibrate(&sim.markers, &with("[\"WRS\"]"), &opts).unwrap();
+    assert_eq!(one.joints["wrist"].determined.as_deref(), Some("prior"));
+    assert!(
+        one.warnings
+            .iter()
+            .any(|w| w.contains("wrist (") && w.contains("places its centre but not its axes")),
+        "{:?}",
+        one.warnings
+    );
 }

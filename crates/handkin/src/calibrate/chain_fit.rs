@@ -73,6 +73,11 @@ struct Node {
     labels: Vec<String>,
     /// Whether the joint's first axis (fixed in the parent) is its flexion axis.
     first_is_flexion: bool,
+    /// Whether the chain runs against the anatomy here: a forearm with one
+    /// or two markers hangs from the dorsum (the root) by the wrist, so the
+    /// chain's parent is the joint's child. Its chain angles are the
+    /// forearm's against the dorsum, the wrist's angles negated.
+    reversed: bool,
 }
 
 fn request(msg: String) -> Error {
@@ -84,21 +89,25 @@ fn nodes(protocol: &Protocol, source: &str) -> Result<Vec<Node>, Error> {
     // Listed, with markers or (a segment posed through the chain) without.
     let present = |s: SegmentId| protocol.has(s);
     let forearm = protocol.labels(SegmentId::Forearm).len();
-    if forearm > 0 && forearm < 3 {
+    let dorsum = protocol.labels(SegmentId::Dorsum).len();
+    // A forearm with one or two markers cannot be the root; it hangs from
+    // the dorsum by the wrist instead.
+    let hanging = (1..3).contains(&forearm);
+    if hanging && dorsum < 3 {
         return Err(request(format!(
-            "{source}: the forearm carries {forearm} marker(s); as the chain's root it needs 3 \
-             (or leave it out of the protocol, and the dorsum becomes the root)"
+            "{source}: the forearm carries {forearm} marker(s) and the dorsum {dorsum}: the chain's root \
+             needs 3 on one of them (the forearm's 3 make it the root; with fewer, the dorsum's 3 do and \
+             the forearm hangs from it by the wrist)"
         )));
     }
-    if protocol.labels(SegmentId::Dorsum).len() < 3 && forearm == 0 {
+    if dorsum < 3 && forearm == 0 {
         return Err(request(format!(
-            "{source}: the dorsum is the chain's root and needs 3 markers, has {}",
-            protocol.labels(SegmentId::Dorsum).len()
+            "{source}: the dorsum is the chain's root and needs 3 markers, has {dorsum}"
         )));
     }
     let mut out: Vec<Node> = Vec::new();
     for seg in SegmentId::all() {
-        if !present(seg) {
+        if !present(seg) || (hanging && seg == SegmentId::Forearm) {
             continue;
         }
         let joint = JointId::with_child(seg);
@@ -120,7 +129,18 @@ fn nodes(protocol: &Protocol, source: &str) -> Result<Vec<Node>, Error> {
             parent,
             labels: protocol.labels(seg),
             first_is_flexion: true,
+            reversed: false,
         });
+        if hanging && seg == SegmentId::Dorsum {
+            out.push(Node {
+                seg: SegmentId::Forearm,
+                joint: Some(JointId::Wrist),
+                parent: Some(out.len() - 1),
+                labels: protocol.labels(SegmentId::Forearm),
+                first_is_flexion: true,
+                reversed: true,
+            });
+        }
     }
     Ok(out)
 }
@@ -729,6 +749,8 @@ fn orient(
             None => marker_mean - c.coords,
         };
         let distal = distal.try_normalize(1e-9).unwrap_or_else(Vector3::x);
+        // A forearm hanging from the dorsum lies proximal of its joint.
+        let distal = if nodes[i].reversed { -distal } else { distal };
         let off = marker_mean - c.coords;
         let across = off - distal * distal.dot(&off);
         let dorsal = if across.norm() > 1.0 {
@@ -1268,6 +1290,10 @@ fn prior_warning(
         .iter()
         .map(|(j, d)| {
             let more = match d.rom_needed_deg {
+                _ if d.one_marker_two_axes() => "one marker beyond a two-axis joint places its centre but \
+                     not its axes (a turn about the line to the marker moves nothing): a second marker, off \
+                     that line, would"
+                    .to_string(),
                 _ if d.too_few_markers() => format!(
                     "{} marker{} beyond it for the {} degrees of freedom of it and the joints beyond: no \
                      frame tells their angles apart; a marker on its child segment would",
@@ -1469,10 +1495,24 @@ fn model_file(
                 },
                 parent: joint.parent().id(),
                 child: joint.child().id(),
-                center_in_parent: vec3(&cj.center.coords),
-                axes_in_parent: AxesJson {
-                    flexion: vec3(&flex_parent),
-                    abduction: abd_parent.map(|a| vec3(&a)),
+                // In the joint's anatomical parent: the chain's own parent,
+                // or (a forearm hanging from the dorsum) the chain's child.
+                center_in_parent: if node.reversed {
+                    vec3(&lab[i].inverse_transform_point(&center_lab).coords)
+                } else {
+                    vec3(&cj.center.coords)
+                },
+                axes_in_parent: if node.reversed {
+                    let back = lab[i].rotation.inverse();
+                    AxesJson {
+                        flexion: vec3(&(back * flexion)),
+                        abduction: abduction.map(|a| vec3(&(back * a))),
+                    }
+                } else {
+                    AxesJson {
+                        flexion: vec3(&flex_parent),
+                        abduction: abd_parent.map(|a| vec3(&a)),
+                    }
                 },
                 functional_frame: Some(FrameJson {
                     origin: vec3(&center_lab.coords),
@@ -1483,7 +1523,13 @@ fn model_file(
                 quality: Some(serde_json::Value::Array(vec![json!({
                     "fit": "whole chain",
                     "kind": chain_segments[i].kind,
-                    "fixed_in_parent": chain_segments[i].first_axis,
+                    // The anatomical parent's axis: a hanging forearm's
+                    // wrist carries the chain's second axis in the forearm.
+                    "fixed_in_parent": match (node.reversed, node.first_is_flexion) {
+                        (false, _) => chain_segments[i].first_axis.as_str(),
+                        (true, true) => "abduction",
+                        (true, false) => "flexion",
+                    },
                     "beta_deg": cj.beta.to_degrees(),
                     "child_marker_rms_mm": child_rms,
                     "start": match &extras.anatomical[i] {

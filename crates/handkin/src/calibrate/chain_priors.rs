@@ -75,6 +75,8 @@ pub(super) struct Determination {
     pub(super) markers_beyond: usize,
     /// The degrees of freedom of the joint and of every joint beyond it.
     pub(super) dof_beyond: usize,
+    /// Whether the joint has two axes.
+    pub(super) two_axis: bool,
 }
 
 /// The least motion of a joint's markers against its parent, mm, that can
@@ -113,7 +115,17 @@ impl Determination {
     /// data cannot tell its angles from theirs, whatever the motion (one
     /// fingertip marker beyond an MCP, a PIP and a DIP: 3 against 4).
     pub(super) fn too_few_markers(&self) -> bool {
-        3 * self.markers_beyond < self.dof_beyond
+        3 * self.markers_beyond < self.dof_beyond || self.one_marker_two_axes()
+    }
+
+    /// Whether one marker is all a two-axis joint has beyond it: it places
+    /// the centre (its distance from it is fixed) but not the axes, since a
+    /// turn about the line from the centre to the marker moves nothing, so
+    /// any pair of axes that reaches the same places fits as well. (A
+    /// forearm with one marker hanging from the dorsum: the wrist's axes
+    /// came out 19 and 44 degrees off on the virtual hand.)
+    pub(super) fn one_marker_two_axes(&self) -> bool {
+        self.two_axis && self.markers_beyond == 1
     }
 
     /// Whether the prior, not the data, places the joint.
@@ -389,6 +401,7 @@ pub(super) fn determine(
                 motion_mm: subtree_motion(model, poses, observed, tree, &subtree, i),
                 min_motion_mm: min_motion_mm(noise),
                 markers_beyond,
+                two_axis: matches!(j.kind, JointKind::TwoAxis { .. }),
                 dof_beyond: subtree
                     .iter()
                     .filter_map(|&s| model.segments[s].joint.as_ref())
