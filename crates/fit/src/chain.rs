@@ -1089,13 +1089,22 @@ pub fn fit_chain_with_priors(
     let frames: Vec<Vec<Option<Point3<f64>>>> = (0..n_frames)
         .map(|f| observed.iter().map(|m| m[f]).collect())
         .collect();
+    // Every sum over frames runs in fixed chunks of SUM_CHUNK frames, each
+    // summed in frame order, and the chunks' sums are added in order: the
+    // same bits on any number of threads (rayon's own sum and reduce split
+    // the work where its scheduler happens to).
     let total_cost = |model: &ChainModel, poses: &[ChainPose]| -> f64 {
-        let data: f64 = frames
-            .par_iter()
-            .zip(poses)
-            .map(|(o, p)| frame_cost(model, p, o, options.huber_mm))
-            .sum();
-        data + prior_cost(model, &layout, priors)
+        let partial: Vec<f64> = frames
+            .par_chunks(SUM_CHUNK)
+            .zip(poses.par_chunks(SUM_CHUNK))
+            .map(|(os, ps)| {
+                os.iter()
+                    .zip(ps)
+                    .map(|(o, p)| frame_cost(model, p, o, options.huber_mm))
+                    .sum::<f64>()
+            })
+            .collect();
+        partial.iter().sum::<f64>() + prior_cost(model, &layout, priors)
     };
     let mut poses = start.to_vec();
     let mut cost = total_cost(&model, &poses);
@@ -1111,12 +1120,14 @@ pub fn fit_chain_with_priors(
     let mut stop = ChainStop::MaxIterations;
     'outer: for _ in 0..options.max_iterations {
         // The normal equations at the current point.
-        let (u, bg, blocks) = frames
-            .par_iter()
-            .zip(&poses)
-            .fold(
-                || (DMatrix::zeros(ng, ng), DVector::zeros(ng), Vec::new()),
-                |(mut u, mut bg, mut blocks), (o, p)| {
+        let chunks: Vec<(DMatrix<f64>, DVector<f64>, Vec<FrameBlock>)> = frames
+            .par_chunks(SUM_CHUNK)
+            .zip(poses.par_chunks(SUM_CHUNK))
+            .map(|(os, ps)| {
+                let mut u = DMatrix::zeros(ng, ng);
+                let mut bg = DVector::zeros(ng);
+                let mut blocks = Vec::with_capacity(os.len());
+                for (o, p) in os.iter().zip(ps) {
                     let (_, block) = frame_system(
                         &model,
                         &layout,
@@ -1127,19 +1138,18 @@ pub fn fit_chain_with_priors(
                         Some((&mut u, &mut bg)),
                     );
                     blocks.push(block);
-                    (u, bg, blocks)
-                },
-            )
-            .map(|(u, bg, blocks)| (u, bg, vec![blocks]))
-            .reduce(
-                || (DMatrix::zeros(ng, ng), DVector::zeros(ng), Vec::new()),
-                |(u1, b1, mut l1), (u2, b2, l2)| {
-                    l1.extend(l2);
-                    (u1 + u2, b1 + b2, l1)
-                },
-            );
-        let blocks: Vec<FrameBlock> = blocks.into_iter().flatten().collect();
-        let (mut u, mut bg) = (u, bg);
+                }
+                (u, bg, blocks)
+            })
+            .collect();
+        let mut u = DMatrix::zeros(ng, ng);
+        let mut bg = DVector::zeros(ng);
+        let mut blocks: Vec<FrameBlock> = Vec::with_capacity(n_frames);
+        for (cu, cb, cblocks) in chunks {
+            u += cu;
+            bg += cb;
+            blocks.extend(cblocks);
+        }
         add_priors(&model, &layout, priors, &mut u, &mut bg);
         loop {
             let Some((dg, df)) = schur_step(&u, &bg, &blocks, lambda) else {
@@ -1195,6 +1205,10 @@ pub fn fit_chain_with_priors(
     })
 }
 
+/// Frames per chunk of every sum over frames: fixed, so that the sums, and
+/// with them the fit, are the same bits on any number of threads.
+const SUM_CHUNK: usize = 32;
+
 /// One Levenberg–Marquardt step by the Schur complement: the model's step
 /// and each frame's. `None` if a damped block is not positive definite.
 fn schur_step(
@@ -1216,12 +1230,15 @@ fn schur_step(
         return None;
     }
     let factored: Vec<Cholesky<f64, Dyn>> = factored.into_iter().flatten().collect();
-    let (reduced, rhs) = blocks
-        .par_iter()
-        .zip(&factored)
-        .fold(
-            || (DMatrix::zeros(ng, ng), DVector::zeros(ng)),
-            |(mut s, mut r), (b, ch)| {
+    // In fixed chunks, added in order, as the normal equations (the same
+    // bits on any number of threads).
+    let chunks: Vec<(DMatrix<f64>, DVector<f64>)> = blocks
+        .par_chunks(SUM_CHUNK)
+        .zip(factored.par_chunks(SUM_CHUNK))
+        .map(|(bs, chs)| {
+            let mut s = DMatrix::zeros(ng, ng);
+            let mut r = DVector::zeros(ng);
+            for (b, ch) in bs.iter().zip(chs) {
                 // X = L⁻¹ Wᵀ, so that W V⁻¹ Wᵀ = XᵀX and W V⁻¹ b = Xᵀ L⁻¹ b.
                 let l = ch.l_dirty();
                 // Xᵀ = W L⁻ᵀ, by solving X Lᵀ = ... one row of W at a time
@@ -1235,13 +1252,16 @@ fn schur_step(
                     s.gemm(1.0, &xt, &x, 1.0);
                     r.gemv(1.0, &xt, &z, 1.0);
                 }
-                (s, r)
-            },
-        )
-        .reduce(
-            || (DMatrix::zeros(ng, ng), DVector::zeros(ng)),
-            |(s1, r1), (s2, r2)| (s1 + s2, r1 + r2),
-        );
+            }
+            (s, r)
+        })
+        .collect();
+    let mut reduced = DMatrix::zeros(ng, ng);
+    let mut rhs = DVector::zeros(ng);
+    for (cs, cr) in chunks {
+        reduced += cs;
+        rhs += cr;
+    }
     let mut s = u.clone();
     damp(&mut s, lambda);
     s -= reduced;

@@ -614,3 +614,29 @@ fn a_forearm_with_two_markers_hangs_from_the_dorsum_and_gives_the_wrist() {
         one.warnings
     );
 }
+
+#[test]
+fn the_chain_writes_the_same_bits_on_1_2_and_8_threads() {
+    // Every sum over frames runs in fixed chunks added in order, so the
+    // model file does not depend on how rayon shares out the work.
+    let sim = trial(1.0, 6);
+    let sparse = Protocol::from_toml(&sparse_toml(), "sparse.toml").unwrap();
+    for protocol in [Protocol::paper42(Side::Right), sparse] {
+        let files: Vec<String> = [1, 2, 8]
+            .iter()
+            .map(|&n| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .unwrap();
+                let model = pool.install(|| calibrate(&sim.markers, &protocol, &chain()).unwrap());
+                serde_json::to_string_pretty(&model).unwrap()
+            })
+            .collect();
+        assert!(
+            files[0] == files[1] && files[1] == files[2],
+            "{}: the model differs between 1, 2 and 8 threads",
+            protocol.name
+        );
+    }
+}

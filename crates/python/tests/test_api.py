@@ -185,3 +185,22 @@ def test_the_gil_is_released_while_calibrating(demo_trial, quiet):
     # Held, the GIL would starve this loop for the whole calibration.
     gaps = np.diff([start, *ticks])
     assert gaps.max() < 0.5 * took, (gaps.max(), took)
+
+
+def test_the_zero_is_chosen_at_calibration(model, demo_trial, quiet):
+    # The default: 0 where the bones are in line, as the command line's.
+    z = model.to_dict()["zero"]
+    assert z["rule"] == "functional"
+    assert z["joints"]["index_pip"]["from"] == "bones in line"
+    assert z["joints"]["wrist"]["from"] == "reference frame"
+    # frame:N: the angles read 0 at frame N, to its noise.
+    m = handkin.calibrate(demo_trial, method="geometric", bootstrap=0, zero="frame:300")
+    assert m.to_dict()["zero"]["rule"] == "frame:300"
+    a = handkin.angles(demo_trial, m)
+    for name, values in a.items():
+        if name != "time":
+            assert abs(values[300]) < 5.0, (name, values[300])
+    with pytest.raises(handkin.InputError, match="expected functional"):
+        handkin.calibrate(demo_trial, zero="sideways")
+    with pytest.raises(handkin.InputError, match="frame:99999"):
+        handkin.calibrate(demo_trial, method="geometric", bootstrap=0, zero="frame:99999")

@@ -1290,17 +1290,17 @@ fn prior_warning(
         .iter()
         .map(|(j, d)| {
             let more = match d.rom_needed_deg {
-                _ if d.one_marker_two_axes() => "one marker beyond a two-axis joint places its centre but \
-                     not its axes (a turn about the line to the marker moves nothing): a second marker, off \
-                     that line, would"
-                    .to_string(),
-                _ if d.too_few_markers() => format!(
+                _ if 3 * d.markers_beyond < d.dof_beyond => format!(
                     "{} marker{} beyond it for the {} degrees of freedom of it and the joints beyond: no \
                      frame tells their angles apart; a marker on its child segment would",
                     d.markers_beyond,
                     if d.markers_beyond == 1 { "" } else { "s" },
                     d.dof_beyond
                 ),
+                _ if d.one_marker_two_axes() => "one marker beyond a two-axis joint places its centre but \
+                     not its axes (a turn about the line to the marker moves nothing): a second marker, off \
+                     that line, would"
+                    .to_string(),
                 _ if d.too_still() => format!(
                     "the markers beyond it move only {:.1} mm against {}, under the {:.1} mm that can show a \
                      joint: move it",
