@@ -193,13 +193,16 @@ def test_the_zero_is_chosen_at_calibration(model, demo_trial, quiet):
     assert z["rule"] == "functional"
     assert z["joints"]["index_pip"]["from"] == "bones in line"
     assert z["joints"]["wrist"]["from"] == "reference frame"
-    # frame:N: the angles read 0 at frame N, to its noise.
+    # frame:N: the angles read 0 about frame N. One frame's DIP angle carries
+    # 3-4 deg of noise at the demo's 1 mm, so the test takes the mean of the
+    # 11 frames the zero was smoothed over (measured: at most 1.6 deg).
     m = handkin.calibrate(demo_trial, method="geometric", bootstrap=0, zero="frame:300")
     assert m.to_dict()["zero"]["rule"] == "frame:300"
     a = handkin.angles(demo_trial, m)
     for name, values in a.items():
         if name != "time":
-            assert abs(values[300]) < 5.0, (name, values[300])
+            near = float(np.mean(values[295:306]))
+            assert abs(near) < 3.0, (name, near)
     with pytest.raises(handkin.InputError, match="expected functional"):
         handkin.calibrate(demo_trial, zero="sideways")
     with pytest.raises(handkin.InputError, match="frame:99999"):
