@@ -749,15 +749,17 @@ fn a_reader_that_closes_the_pipe_ends_the_output_quietly() {
     // pipe before handkin writes; handkin stops as a Unix tool does
     // (SIGPIPE's status, 141), with no panic on stderr.
     use std::process::{Command, Stdio};
-    let mut child = Command::new(env!("CARGO_BIN_EXE_handkin"))
+    // The pipe's read end is closed before the process starts, so its first
+    // write fails whatever the timing (closing it after the spawn raced the
+    // process's write into the pipe's buffer, and the run then exited 0).
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let child = Command::new(env!("CARGO_BIN_EXE_handkin"))
         .args(["protocol", "--print-default"])
-        .stdout(Stdio::piped())
+        .stdout(writer)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Closing the read end now, before the process has started, is what
-    // makes its first write fail.
-    drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"), "{stderr}");
